@@ -1,0 +1,1 @@
+"""Cartesian admittance control, Pinocchio differential IK and safety supervisor, with admittance_node."""

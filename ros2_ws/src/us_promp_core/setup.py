@@ -1,0 +1,22 @@
+"""ament_python build of us_promp_core (executables are installed to lib/us_promp_core, as ros2 run expects)."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "us_promp_core"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    description="Interval interaction ProMP core (ROS-free) and the promp_navigator node",
+    license="Apache-2.0",
+    entry_points={"console_scripts": []},
+)

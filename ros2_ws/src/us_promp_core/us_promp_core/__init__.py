@@ -1,0 +1,1 @@
+"""Interval interaction ProMP core (ROS-free) and the promp_navigator node."""

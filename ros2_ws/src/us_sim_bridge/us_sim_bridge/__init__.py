@@ -1,0 +1,1 @@
+"""PyBullet Panda + breast phantom + ultrasound probe simulator, phantom geometry, scenarios and scripted clinician."""

@@ -1,0 +1,14 @@
+# Source this file to use the workspace: the venv plus the colcon install (ament index, PYTHONPATH).
+_us_root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+# shellcheck disable=SC1091
+source "$_us_root/.venv/bin/activate"
+# colcon's setup scripts read unset variables; relax nounset while sourcing them.
+case $- in *u*) _us_nounset=1; set +u;; *) _us_nounset=0;; esac
+# shellcheck disable=SC1091
+source "$_us_root/ros2_ws/install/setup.bash"
+[ "$_us_nounset" = 1 ] && set -u
+export US_SCAN_ROOT="$_us_root"
+export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
+export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+export PYTHONDONTWRITEBYTECODE=1
+unset _us_root _us_nounset

@@ -1,0 +1,1 @@
+"""Command-line tools and the node orchestrator of the us-scan workspace (used by scripts/usscan)."""
