@@ -12,7 +12,7 @@ import sys
 
 # command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "study": ("us_promp_core.study.cli", "the paper's simulation study (Sec. V-A, Fig. 5): iProMP vs interval iProMP"),
+    "study": ("usscan_tools.study", "the paper's simulation study (Sec. V-A, Fig. 5): iProMP vs interval iProMP"),
     "render-dataset": ("us_sim_bridge.render_dataset", "render a labelled image set (BUSI layout) for a scenario file"),
     "scenarios": ("us_sim_bridge.scenario_cli", "draw random scenarios with a seed into a scenario file"),
     "train-seg": ("us_perception.train", "train the U-Net seroma segmenter (simulated or BUSI-layout data)"),
