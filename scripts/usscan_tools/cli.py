@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "render-dataset": ("us_sim_bridge.render_dataset", "render a labelled image set (BUSI layout) for a scenario file"),
     "scenarios": ("us_sim_bridge.scenario_cli", "draw random scenarios with a seed into a scenario file"),
     "train-seg": ("us_perception.train", "train the U-Net seroma segmenter (simulated or BUSI-layout data)"),
+    "launch": ("usscan_tools.launch", "start a graph of nodes from a YAML file, each as its own process"),
 }
 
 

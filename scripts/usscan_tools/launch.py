@@ -1,0 +1,35 @@
+"""``usscan launch GRAPH.yaml``: start a node graph (see `orchestrator`) and keep it running."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from .orchestrator import Graph, NodeDied, load_graph_file
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("graph", type=Path, help="YAML graph file (nodes: package, executable, params ...)")
+    parser.add_argument("--log-dir", type=Path, default=Path("out/logs"), help="per-node logs (default out/logs)")
+    parser.add_argument("--duration", type=float, default=0.0,
+                        help="stop after this many wall-clock seconds (default 0: run until Ctrl-C)")
+
+
+def run(args: argparse.Namespace) -> int:
+    specs = load_graph_file(args.graph)
+    graph = Graph(specs, args.log_dir)
+    print(f"starting {len(specs)} nodes: {', '.join(s.label for s in specs)} (logs in {args.log_dir})",
+          file=sys.stderr)
+    with graph:
+        t0 = time.monotonic()
+        try:
+            while args.duration <= 0 or time.monotonic() - t0 < args.duration:
+                graph.check()
+                time.sleep(0.2)
+        except NodeDied as exc:
+            print(f"usscan launch: {exc}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("stopping", file=sys.stderr)
+    return 0

@@ -1,0 +1,82 @@
+"""The orchestrator resolves executables like `ros2 run`, passes --ros-args, and stops its nodes."""
+from __future__ import annotations
+
+import os
+import stat
+import time
+from pathlib import Path
+
+import pytest
+
+from usscan_tools.orchestrator import Graph, NodeDied, NodeSpec, find_executable, load_graph_file
+
+
+def _fake_prefix(tmp_path: Path, package: str, scripts: dict[str, str]) -> Path:
+    prefix = tmp_path / "install" / package
+    (prefix / "share" / "ament_index" / "resource_index" / "packages").mkdir(parents=True)
+    (prefix / "share" / "ament_index" / "resource_index" / "packages" / package).write_text("")
+    (prefix / "share" / package / "config").mkdir(parents=True)
+    (prefix / "share" / package / "config" / "p.yaml").write_text("x:\n  ros__parameters: {}\n")
+    (prefix / "lib" / package).mkdir(parents=True)
+    for name, body in scripts.items():
+        path = prefix / "lib" / package / name
+        path.write_text("#!/bin/sh\n" + body + "\n")
+        path.chmod(path.stat().st_mode | stat.S_IXUSR)
+    return prefix
+
+
+def test_find_executable_like_ros2_run(tmp_path):
+    prefix = _fake_prefix(tmp_path, "pkg_a", {"node_a": "exit 0"})
+    assert find_executable("pkg_a", "node_a", [str(prefix)]) == prefix / "lib" / "pkg_a" / "node_a"
+    with pytest.raises(FileNotFoundError, match="no executable 'nope'"):
+        find_executable("pkg_a", "nope", [str(prefix)])
+    with pytest.raises(FileNotFoundError, match="package 'pkg_b' not found"):
+        find_executable("pkg_b", "node_a", [str(prefix)])
+
+
+def test_command_line_carries_ros_args(tmp_path, monkeypatch):
+    prefix = _fake_prefix(tmp_path, "pkg_a", {"node_a": "exit 0"})
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(prefix))
+    spec = NodeSpec("pkg_a", "node_a", name="n1", params_files=["config/p.yaml"],
+                    parameters={"use_sim_time": True, "gain": 2.5, "axes": [1, 0]},
+                    remappings={"/in": "/other"})
+    cmd = spec.command()
+    assert cmd[1] == "--ros-args"
+    assert ["-r", "__node:=n1"] == cmd[2:4]
+    assert str(prefix / "share" / "pkg_a" / "config" / "p.yaml") in cmd
+    assert "use_sim_time:=true" in cmd and "gain:=2.5" in cmd and "axes:=[1,0]" in cmd
+    assert "/in:=/other" in cmd
+    with pytest.raises(FileNotFoundError, match="parameter file"):
+        NodeSpec("pkg_a", "node_a", params_files=["config/missing.yaml"]).command()
+
+
+def test_graph_reports_a_dead_node_and_stops_the_rest(tmp_path, monkeypatch):
+    prefix = _fake_prefix(tmp_path, "pkg_a", {"sleeper": "echo up; exec sleep 60", "crasher": "echo boom; exit 3"})
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(prefix))
+    graph = Graph([NodeSpec("pkg_a", "sleeper"), NodeSpec("pkg_a", "crasher")], tmp_path / "logs")
+    with graph:
+        deadline = time.monotonic() + 10
+        while not graph.poll() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        with pytest.raises(NodeDied, match="'crasher' exited with code 3(.|\n)*boom"):
+            graph.check()
+    codes = {n.spec.label: n.process.returncode for n in graph.nodes}
+    assert codes["crasher"] == 3
+    assert codes["sleeper"] != 0  # it was signalled, not left running
+    assert (tmp_path / "logs" / "sleeper.log").read_text().startswith("up")
+
+
+def test_graph_file_errors_name_the_entry(tmp_path):
+    bad = tmp_path / "g.yaml"
+    bad.write_text("nodes:\n  - package: p\n")
+    with pytest.raises(ValueError, match=r"nodes\[0\].executable"):
+        load_graph_file(bad)
+    bad.write_text("nodes:\n  - {package: p, executable: e, colour: red}\n")
+    with pytest.raises(ValueError, match="unknown keys"):
+        load_graph_file(bad)
+    bad.write_text("nodes:\n  - {package: p, executable: e}\n  - {package: q, executable: e}\n")
+    with pytest.raises(ValueError, match="duplicate node names"):
+        load_graph_file(bad)
+    bad.write_text("nodes: [")
+    with pytest.raises(ValueError, match="not valid YAML"):
+        load_graph_file(bad)
