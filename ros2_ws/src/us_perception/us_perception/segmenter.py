@@ -1,0 +1,72 @@
+"""`Segmenter`: a grey B-mode image in, the boolean seroma mask (same shape) out.
+
+Wraps the U-Net of `us_perception.unet_model`: resize to the network grid, one forward pass
+(``torch.inference_mode``), logits resized back to the image size, probability > threshold.
+By default it loads the weights committed with the package (``models/seroma_unet.pt``, see the
+model card beside them). It does not set torch's thread count (a process-wide setting): callers
+that share a machine call ``torch.set_num_threads`` themselves (the node and the benchmark use 2).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .unet_model import UNetConfig, image_to_tensor, load_weights, logits_to_mask, resize_image
+
+DEFAULT_WEIGHTS = Path(__file__).resolve().parent / "models" / "seroma_unet.pt"
+
+
+def check_image(image: object) -> np.ndarray:
+    """The image as a C-contiguous uint8 (H, W) array, or ValueError saying what is wrong."""
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
+    if image.ndim != 2:
+        raise ValueError(f"image must be 2-D (rows = depth, columns = lateral), got shape {image.shape}")
+    if image.dtype != np.uint8:
+        raise ValueError(f"image must be uint8 grey levels, got dtype {image.dtype}")
+    if image.size == 0:
+        raise ValueError(f"image is empty (shape {image.shape})")
+    return np.ascontiguousarray(image)
+
+
+class Segmenter:
+    """Callable seroma segmenter: ``mask = Segmenter()(image)``.
+
+    weights: a weights file (`us_perception.unet_model` format); None -> the committed weights.
+    threshold: seroma probability above which a pixel is in the mask, in (0, 1).
+    device: torch device ("cpu").
+    """
+
+    def __init__(self, weights: str | os.PathLike | None = None, threshold: float = 0.5,
+                 device: str = "cpu") -> None:
+        if not (isinstance(threshold, (int, float)) and 0.0 < float(threshold) < 1.0):
+            raise ValueError(f"threshold must be a probability in (0, 1), got {threshold!r}")
+        self.weights = Path(weights) if weights is not None else DEFAULT_WEIGHTS
+        self.threshold = float(threshold)
+        self.device = torch.device(device)
+        model, config = load_weights(self.weights, str(self.device))
+        self._model = model.to(memory_format=torch.channels_last)
+        self.config: UNetConfig = config
+
+    def logits(self, image: np.ndarray) -> torch.Tensor:
+        """Network output (1, 1, S, S) on the network grid for a checked uint8 (H, W) image."""
+        grid = resize_image(check_image(image), self.config.image_size)
+        x = image_to_tensor(grid[None]).to(self.device).contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode():
+            return self._model(x)
+
+    def probability(self, image: np.ndarray) -> np.ndarray:
+        """Seroma probability per pixel, float32 (H, W) in [0, 1]."""
+        image = check_image(image)
+        logits = torch.nn.functional.interpolate(self.logits(image), size=image.shape, mode="bilinear",
+                                                 align_corners=False)
+        return torch.sigmoid(logits)[0, 0].cpu().numpy()
+
+    def __call__(self, image: np.ndarray) -> np.ndarray:
+        """Boolean seroma mask of the image's shape (uint8 (H, W) in; ValueError on a bad image)."""
+        image = check_image(image)
+        with torch.inference_mode():
+            return logits_to_mask(self.logits(image), image.shape, self.threshold)
