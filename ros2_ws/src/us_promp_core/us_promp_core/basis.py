@@ -1,0 +1,44 @@
+"""Normalised Gaussian basis functions over the phase z in [0, 1].
+
+psi_n(z) = b_n(z) / sum_m b_m(z),  b_n(z) = exp(-(z - c_n)^2 / (2 width^2)),
+centres c_n = linspace(0, 1, N) (the first and last centre sit on the ends of the phase range; the
+normalisation keeps the ends well covered, so no centres are placed beyond [0, 1]). ``width`` is
+the standard deviation of each Gaussian in phase units.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .validation import phases_array, positive_int, positive_scalar
+
+
+def default_width(n_basis: int) -> float:
+    """Default width (phase units): the spacing between centres, 1 / (N - 1) (1.0 for N = 1)."""
+    return 1.0 / max(positive_int(n_basis, "n_basis") - 1, 1)
+
+
+class GaussianBasis:
+    """N normalised Gaussians with evenly spread centres and a common width (phase units)."""
+
+    def __init__(self, n_basis: int, width: float) -> None:
+        self.n_basis = positive_int(n_basis, "n_basis")
+        self.width = positive_scalar(width, "basis width")
+        self.centres = np.linspace(0.0, 1.0, self.n_basis)
+        self.centres.flags.writeable = False
+
+    def __call__(self, phases: np.ndarray) -> np.ndarray:
+        """Basis matrix Psi (len, N) at ``phases`` (len,), each row summing to one."""
+        return self.evaluate_unchecked(phases_array(phases))
+
+    def evaluate_unchecked(self, phases: np.ndarray) -> np.ndarray:
+        """Psi (len, N) for a (len,) float array already checked to lie in [0, 1]."""
+        sq = (phases[:, None] - self.centres[None, :]) ** 2
+        # Shift by the nearest centre's distance before exp: the ratio is unchanged and a narrow
+        # width cannot underflow every activation of a row to zero.
+        sq -= sq.min(axis=1, keepdims=True)
+        activation = np.exp(sq * (-0.5 / self.width**2))
+        activation /= activation.sum(axis=1, keepdims=True)
+        return activation
+
+    def __repr__(self) -> str:
+        return f"GaussianBasis(n_basis={self.n_basis}, width={self.width:g})"
