@@ -159,11 +159,15 @@ class SurfacePath:
         return angles_of_rotations(self.rotations(times_s))
 
     def sample_times(self, rate_hz: float) -> np.ndarray:
-        """Times 0, 1/rate, ..., duration (s); the duration is a whole number of periods."""
+        """Times 0, 1/rate, 2/rate, ... up to the duration (s), the duration included.
+
+        `expert_path` makes the duration a whole number of periods of the style's rate, so at that
+        rate the samples are evenly spaced.
+        """
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate must be > 0 Hz, got {rate_hz!r}")
-        frames = max(1, round(self.duration_s * rate_hz))
-        return np.linspace(0.0, self.duration_s, frames + 1)
+        times = np.arange(math.floor(self.duration_s * rate_hz + 1e-9) + 1) / rate_hz
+        return times if self.duration_s - times[-1] < 1e-9 else np.append(times, self.duration_s)
 
 
 def angles_of_rotations(rotations: np.ndarray) -> np.ndarray:
@@ -194,7 +198,7 @@ def _progress_profile(rng: np.random.Generator, style: ExpertStyle) -> tuple[np.
     progress = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(phase))])
     progress /= progress[-1]
     if rng.uniform() < style.overshoot_probability:
-        bump = phase**11 * (1.0 - phase) ** 2  # zero at both ends, flat at the end, peak at phase 0.85
+        bump = phase**17 * (1.0 - phase) ** 3  # zero at both ends, at rest at the end, peak at phase 0.85
         progress = progress + rng.uniform(*style.overshoot_fraction) * bump / bump.max()
     return phase, progress
 
@@ -210,7 +214,8 @@ def expert_path(phantom: Phantom, start: ProbeStart, rng: np.random.Generator,
     angle = math.atan2(sin_angle, float(np.dot(n0, n_goal)))
     # start already centred: no arc to follow; any tangent axis keeps the formulas valid
     axis = axis / sin_angle if sin_angle > 1e-12 else start_rotation[:, 1].copy()
-    duration = float(rng.uniform(*style.duration_s))
+    frames = max(1, round(float(rng.uniform(*style.duration_s)) * style.rate_hz))
+    duration = frames / style.rate_hz  # a whole number of image periods
     phase, progress = _progress_profile(rng, style)
     wobble_rms = rng.uniform(*style.wobble_rms_m, 2)
     return SurfacePath(
