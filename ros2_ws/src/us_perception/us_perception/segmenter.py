@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 
@@ -30,6 +31,16 @@ def check_image(image: object) -> np.ndarray:
     if image.size == 0:
         raise ValueError(f"image is empty (shape {image.shape})")
     return np.ascontiguousarray(image)
+
+
+def remove_small_components(mask: np.ndarray, min_area_px: int) -> np.ndarray:
+    """``mask`` without its 8-connected components of fewer than ``min_area_px`` pixels."""
+    if min_area_px <= 1 or not mask.any():
+        return mask
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    keep = stats[:, cv2.CC_STAT_AREA] >= min_area_px
+    keep[0] = False  # label 0 is the background
+    return keep[labels]
 
 
 class Segmenter:
