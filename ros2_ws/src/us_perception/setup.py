@@ -9,6 +9,7 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
+    package_data={PACKAGE: ["models/*.pt", "models/*.json", "models/*.md"]},  # committed U-Net weights + card
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
@@ -18,5 +19,7 @@ setup(
     zip_safe=True,
     description="U-Net seroma segmentation, image features and Karamalis confidence map, with their nodes",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": [
+        "segmentation_node = us_perception.segmentation_node:main",
+    ]},
 )
