@@ -50,44 +50,39 @@ def condition(
     return new_mean, new_cov
 
 
-def log_likelihood(
+def block_log_likelihood(
     mean: np.ndarray,
     cov_factor: np.ndarray,
-    obs_matrix: np.ndarray,
-    obs: np.ndarray,
-    noise_block: np.ndarray,
+    psi: np.ndarray,
+    values: np.ndarray,
+    noise_cov: np.ndarray,
 ) -> float:
-    """log N(obs | A mean, A Sigma A^T + R), R = blockdiag(noise_block, ..., noise_block).
+    """log N(vec(values) | A mean, A Sigma A^T + I_k (x) noise_cov) for block observations.
 
-    ``cov_factor`` is the lower Cholesky factor L of Sigma (P, P); ``noise_block`` (b, b) is the
-    positive-definite noise of one observation, repeated for the k = m / b observations (obs is in
-    observation-major order). Uses the Woodbury identity and the determinant lemma, so the cost is
-    O(m P^2) rather than O(m^3):
-        S^-1 = R^-1 - R^-1 B M^-1 B^T R^-1,  log|S| = log|R| + log|M|,  B = A L,  M = I + B^T R^-1 B.
+    b dimensions share one basis: observation i is y_i = (I_b (x) psi_i^T) w + e_i, with
+    mean (b * N,) and Sigma = L L^T (``cov_factor`` L lower, (b N, b N)) over those dimensions'
+    weights (dimension by dimension), psi (k, N), values (k, b), noise_cov (b, b) positive
+    definite. By the Woodbury identity and the determinant lemma, with P = noise_cov^-1 (from its
+    b x b Cholesky factor), r_i = y_i - (I (x) psi_i^T) mean:
+        M = I + L^T (P (x) Psi^T Psi) L,   v = L^T vec(P R^T Psi)
+        r^T S^-1 r = sum_i r_i^T P r_i - v^T M^-1 v,   log|S| = k log|noise_cov| + log|M|
+    so the cost is O(k N^2 + (b N)^3), whatever the number k of observations.
     """
-    block = noise_block.shape[0]
-    n_points = obs.shape[0] // block
-    noise_factor = _cholesky(noise_block, "observation noise (model noise + given noise)")
-
-    def noise_solve(matrix: np.ndarray) -> np.ndarray:
-        """R^-1 matrix for (m, c) ``matrix``."""
-        cols = matrix.shape[1]
-        grouped = matrix.reshape(n_points, block, cols).transpose(1, 0, 2).reshape(block, -1)
-        solved = scipy.linalg.cho_solve(noise_factor, grouped, check_finite=False)
-        return solved.reshape(block, n_points, cols).transpose(1, 0, 2).reshape(-1, cols)
-
-    residual = (obs - obs_matrix @ mean)[:, None]
-    scaled = obs_matrix @ cov_factor  # B, (m, P)
-    r_inv_b = noise_solve(scaled)
-    r_inv_res = noise_solve(residual)
-    capacitance = scaled.T @ r_inv_b
+    n_points, n_basis = psi.shape
+    block = values.shape[1]
+    noise_factor = _cholesky(noise_cov, "observation noise (model noise + given noise)")[0]
+    whitener = scipy.linalg.solve_triangular(noise_factor, np.eye(block), lower=True, check_finite=False)
+    precision = whitener.T @ whitener
+    residual = values - psi @ mean.reshape(block, n_basis).T  # (k, b)
+    weighted = residual @ precision
+    projected = cov_factor.T @ (weighted.T @ psi).ravel()
+    capacitance = cov_factor.T @ np.kron(precision, psi.T @ psi) @ cov_factor
     capacitance[np.diag_indices_from(capacitance)] += 1.0
     cap_factor = _cholesky(symmetrize(capacitance), "Woodbury capacitance matrix")
-    projected = scaled.T @ r_inv_res
-    quad = float(residual[:, 0] @ r_inv_res[:, 0]) - float(
-        projected[:, 0] @ scipy.linalg.cho_solve(cap_factor, projected, check_finite=False)[:, 0]
+    quad = float(np.sum(weighted * residual)) - float(
+        projected @ scipy.linalg.cho_solve(cap_factor, projected, check_finite=False)
     )
-    log_det = n_points * 2.0 * np.sum(np.log(np.diag(noise_factor[0]))) + 2.0 * np.sum(
+    log_det = n_points * 2.0 * np.sum(np.log(np.diag(noise_factor))) + 2.0 * np.sum(
         np.log(np.diag(cap_factor[0]))
     )
-    return -0.5 * (quad + log_det + obs.shape[0] * np.log(2.0 * np.pi))
+    return -0.5 * (quad + log_det + values.size * np.log(2.0 * np.pi))

@@ -281,7 +281,7 @@ class IProMP:
     def _log_likelihood_checked(self, phases: np.ndarray, values: np.ndarray, noise_cov: np.ndarray) -> float:
         stats, state = self._require_fitted()
         observed = np.asarray(stats.observed_dims)
-        n_basis, n_observed = self._basis.n_basis, observed.size
+        n_basis = self._basis.n_basis
         index = (observed[:, None] * n_basis + np.arange(n_basis)).ravel()
         if self._observed_cov_factor is None:
             try:
@@ -290,11 +290,9 @@ class IProMP:
                 raise ValueError(
                     "the observed agent's weight covariance is singular: use cov_reg > 0"
                 ) from None
-        psi = self._basis.evaluate_unchecked(phases)
-        obs_matrix = gaussian.observation_matrix(psi, np.arange(n_observed), n_observed)
         noise_block = np.diag(stats.obs_noise_var[observed]) + noise_cov
-        return gaussian.log_likelihood(
-            state.mean[index], self._observed_cov_factor, obs_matrix, values.ravel(), noise_block
+        return gaussian.block_log_likelihood(
+            state.mean[index], self._observed_cov_factor, self._basis.evaluate_unchecked(phases), values, noise_block
         )
 
     def estimate_duration(

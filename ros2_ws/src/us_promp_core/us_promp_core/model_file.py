@@ -84,10 +84,13 @@ def read_model_file(path: str | os.PathLike[str]) -> ModelFileContent:
     if not os.path.isfile(name):
         raise FileNotFoundError(f"model file {name} does not exist")
     try:
-        with np.load(name, allow_pickle=False) as loaded:
+        loaded = np.load(name, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):  # a bare .npy array
+            raise ModelFileError(f"model file {name}: not an .npz archive")
+        with loaded:
             arrays = {key: loaded[key] for key in loaded.files}
-    except AttributeError:  # np.load returned a bare array: a .npy, not an .npz
-        raise ModelFileError(f"model file {name}: not an .npz archive") from None
+    except ModelFileError:
+        raise
     except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as error:
         raise ModelFileError(
             f"model file {name}: not a readable .npz archive (corrupted or truncated?): {error}"
