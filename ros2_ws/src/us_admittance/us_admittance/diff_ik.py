@@ -1,0 +1,101 @@
+"""Differential IK: probe twist (world-aligned) -> 7 joint velocities, within joint limits.
+
+``qdot = J# t + N k (q_posture - q)`` with the damped least-squares inverse
+``J# = J^T (J J^T + lambda^2 I)^-1`` and ``N`` the exact null-space projector of ``J``. Joint bounds per cycle:
+
+- velocity: ``|qdot_i| <= scale * vmax_i`` (URDF limits);
+- position: within ``margin`` of a limit the velocity towards it falls linearly to zero at the
+  limit, so a limit is approached exponentially and never crossed (``q`` itself may start outside;
+  then only motion back inside is allowed).
+
+Position bounds are enforced by saturation in the null space: a joint that would break its bound
+is fixed at it, its contribution is removed from the task, and the rest is solved again with the
+remaining joints (at most 7 passes). Velocity limits then scale the whole vector uniformly, so the
+Cartesian direction of motion is kept.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class IkResult:
+    """Joint velocities (rad/s) and which limits shaped them."""
+
+    qdot: np.ndarray
+    position_limited: tuple[int, ...] = field(default=())  # joints fixed at a position bound
+    velocity_scale: float = 1.0  # < 1: scaled down to meet the velocity limits
+
+
+def damped_pinv(jacobian: np.ndarray, damping: float) -> np.ndarray:
+    """``J^T (J J^T + damping^2 I)^-1`` (n x m)."""
+    jjt = jacobian @ jacobian.T
+    jjt[np.diag_indices_from(jjt)] += damping * damping
+    return np.linalg.solve(jjt, jacobian).T
+
+
+def null_space_projector(jacobian: np.ndarray, rank_tolerance: float = 1e-6) -> np.ndarray:
+    """Exact orthogonal projector onto the null space of ``jacobian`` (n x n), from its SVD.
+
+    Exact (not the damped ``I - J# J``), so posture motion never leaks into the probe twist.
+    """
+    _, singular, vt = np.linalg.svd(jacobian, full_matrices=True)
+    rank = int(np.sum(singular > rank_tolerance * max(float(singular[0]), 1e-12))) if singular.size else 0
+    basis = vt[rank:]
+    return basis.T @ basis
+
+
+class DifferentialIk:
+    """Damped least-squares IK with joint position/velocity limits and a null-space posture."""
+
+    def __init__(self, lower: np.ndarray, upper: np.ndarray, velocity_limits: np.ndarray, *,
+                 damping: float, margin_rad: float, posture: np.ndarray, posture_gain: float) -> None:
+        self.lower = np.asarray(lower, dtype=float)
+        self.upper = np.asarray(upper, dtype=float)
+        self.velocity_limits = np.asarray(velocity_limits, dtype=float)
+        self.damping = float(damping)
+        self.margin = float(margin_rad)
+        self.posture = np.asarray(posture, dtype=float)
+        self.posture_gain = float(posture_gain)
+
+    def position_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lowest, highest) joint velocity the position limits allow at ``q`` (+-inf outside the margin)."""
+        v = self.velocity_limits
+        to_upper = (self.upper - q) / self.margin
+        to_lower = (q - self.lower) / self.margin
+        up = np.where(to_upper < 1.0, v * np.maximum(to_upper, 0.0), np.inf)
+        down = np.where(to_lower < 1.0, v * np.maximum(to_lower, 0.0), np.inf)
+        return -down, up
+
+    def solve(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray) -> IkResult:
+        """Joint velocities for the world-aligned probe ``twist`` [v (m/s); w (rad/s)] at ``q``."""
+        q = np.asarray(q, dtype=float)
+        lo, hi = self.position_bounds(q)
+        n = q.size
+        qdot = np.zeros(n)
+        free = np.ones(n, dtype=bool)
+        task = np.asarray(twist, dtype=float).copy()
+        posture = self.posture_gain * (self.posture - q)
+        limited: list[int] = []
+        for _ in range(n):
+            idx = np.flatnonzero(free)
+            if idx.size == 0:
+                break
+            jac = jacobian[:, idx]
+            pinv = damped_pinv(jac, self.damping)
+            sub = pinv @ task + null_space_projector(jac) @ posture[idx]
+            over = np.maximum(sub - hi[idx], lo[idx] - sub)  # > 0: bound broken
+            worst = int(np.argmax(over))
+            if over[worst] <= 1e-12:
+                qdot[idx] = sub
+                break
+            joint = int(idx[worst])
+            qdot[joint] = np.clip(sub[worst], lo[joint], hi[joint])
+            task = task - jacobian[:, joint] * qdot[joint]
+            free[joint] = False
+            limited.append(joint)
+        ratio = float(np.max(np.abs(qdot) / self.velocity_limits))
+        scale = 1.0 if ratio <= 1.0 else 1.0 / ratio
+        return IkResult(qdot * scale, tuple(sorted(limited)), scale)
