@@ -7,9 +7,30 @@ the standard deviation of each Gaussian in phase units.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .validation import phases_array, positive_int, positive_scalar
+
+CACHED_MAX_PHASES = 4096
+
+
+def _evaluate(centres: np.ndarray, width: float, phases: np.ndarray) -> np.ndarray:
+    """Normalised activations (len, N), read-only."""
+    sq = (phases[:, None] - centres[None, :]) ** 2
+    # Shift by the nearest centre's distance before exp: the ratio is unchanged and a narrow
+    # width cannot underflow every activation of a row to zero.
+    sq -= sq.min(axis=1, keepdims=True)
+    activation = np.exp(sq * (-0.5 / width**2))
+    activation /= activation.sum(axis=1, keepdims=True)
+    activation.flags.writeable = False
+    return activation
+
+
+@functools.lru_cache(maxsize=32)
+def _cached_basis(n_basis: int, width: float, phase_bytes: bytes) -> np.ndarray:
+    return _evaluate(np.linspace(0.0, 1.0, n_basis), width, np.frombuffer(phase_bytes, dtype=float))
 
 
 def default_width(n_basis: int) -> float:
@@ -27,18 +48,18 @@ class GaussianBasis:
         self.centres.flags.writeable = False
 
     def __call__(self, phases: np.ndarray) -> np.ndarray:
-        """Basis matrix Psi (len, N) at ``phases`` (len,), each row summing to one."""
+        """Basis matrix Psi (len, N) at ``phases`` (len,), each row summing to one (read-only)."""
         return self.evaluate_unchecked(phases_array(phases))
 
     def evaluate_unchecked(self, phases: np.ndarray) -> np.ndarray:
-        """Psi (len, N) for a (len,) float array already checked to lie in [0, 1]."""
-        sq = (phases[:, None] - self.centres[None, :]) ** 2
-        # Shift by the nearest centre's distance before exp: the ratio is unchanged and a narrow
-        # width cannot underflow every activation of a row to zero.
-        sq -= sq.min(axis=1, keepdims=True)
-        activation = np.exp(sq * (-0.5 / self.width**2))
-        activation /= activation.sum(axis=1, keepdims=True)
-        return activation
+        """Psi (len, N), read-only, for a (len,) float array already checked to lie in [0, 1].
+
+        Phase grids of up to CACHED_MAX_PHASES points are cached (least recently used, a few
+        grids), so predicting on the same grid every control cycle evaluates it once.
+        """
+        if phases.size <= CACHED_MAX_PHASES:
+            return _cached_basis(self.n_basis, self.width, phases.tobytes())
+        return _evaluate(self.centres, self.width, phases)
 
     def __repr__(self) -> str:
         return f"GaussianBasis(n_basis={self.n_basis}, width={self.width:g})"

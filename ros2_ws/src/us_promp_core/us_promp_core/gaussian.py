@@ -1,13 +1,15 @@
-"""Linear-Gaussian operations in weight space: observation matrices, conditioning, likelihood.
+"""Linear-Gaussian operations in weight space: conditioning and the observation likelihood.
 
 Weights w ~ N(mu, Sigma), observations y = A w + e, e ~ N(0, R). With S = R + A Sigma A^T:
     K = Sigma A^T S^-1,  mu* = mu + K (y - A mu),  Sigma* = Sigma - K A Sigma      (eqs. 18-21)
-and the marginal log-likelihood log N(y | A mu, S). Every solve goes through a Cholesky factor.
+and the marginal log-likelihood log N(y | A mu, S). Every solve goes through a Cholesky factor
+(LAPACK potrf / trtrs / potrs called directly: these matrices are small and the generic scipy
+wrappers cost more than the arithmetic).
 """
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
+from scipy.linalg import lapack
 
 
 def symmetrize(matrix: np.ndarray) -> np.ndarray:
@@ -15,39 +17,70 @@ def symmetrize(matrix: np.ndarray) -> np.ndarray:
     return 0.5 * (matrix + matrix.T)
 
 
-def observation_matrix(psi: np.ndarray, dims: np.ndarray, n_dims: int) -> np.ndarray:
-    """Stacked H^T rows for k phases and the given dimensions, (k * len(dims), n_dims * N).
-
-    Row i * len(dims) + j holds the basis row psi[i] (N,) in the weight block of dimension
-    dims[j] (observation-major order, matching ``values.ravel()`` for values (k, len(dims))).
-    """
-    n_points, n_basis = psi.shape
-    matrix = np.zeros((n_points, len(dims), n_dims, n_basis))
-    matrix[:, np.arange(len(dims)), dims, :] = psi[:, None, :]
-    return matrix.reshape(n_points * len(dims), n_dims * n_basis)
-
-
-def _cholesky(matrix: np.ndarray, what: str) -> tuple[np.ndarray, bool]:
-    try:
-        return scipy.linalg.cho_factor(matrix, lower=True, check_finite=False)
-    except np.linalg.LinAlgError:
+def cholesky_lower(matrix: np.ndarray, what: str) -> np.ndarray:
+    """Lower Cholesky factor L (L L^T = matrix, upper triangle zeroed); ValueError naming
+    ``what`` if the matrix is not numerically positive definite."""
+    factor, info = lapack.dpotrf(matrix, lower=1, clean=1)
+    if info != 0:
         raise ValueError(
             f"{what} is not positive definite (numerically singular): give a larger observation "
             "noise or remove repeated observations at the same phase"
-        ) from None
+        )
+    return factor
+
+
+def _solve_lower(factor: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """L^-1 rhs for a lower-triangular factor L."""
+    solution, info = lapack.dtrtrs(factor, rhs, lower=1)
+    if info != 0:
+        raise ValueError("triangular solve failed: singular Cholesky factor")
+    return solution
+
+
+def dims_index(dims: np.ndarray) -> slice | np.ndarray:
+    """An index selecting ``dims`` (ascending or not): a slice when they are consecutive, so that
+    selecting them makes a view instead of a copy."""
+    if dims.size and dims.size == dims[-1] - dims[0] + 1 and np.all(np.diff(dims) == 1):
+        return slice(int(dims[0]), int(dims[-1]) + 1)
+    return dims
 
 
 def condition(
-    mean: np.ndarray, cov: np.ndarray, obs_matrix: np.ndarray, obs: np.ndarray, obs_cov: np.ndarray
+    mean: np.ndarray,
+    cov: np.ndarray,
+    psi: np.ndarray,
+    dims: slice | np.ndarray,
+    values: np.ndarray,
+    noise_cov: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Posterior (mean (P,), cov (P, P)) of w given y = obs (m,) = A w + e, e ~ N(0, obs_cov)."""
-    gain_t = cov @ obs_matrix.T  # Sigma A^T, (P, m)
-    innovation = symmetrize(obs_matrix @ gain_t + obs_cov)
-    factor = _cholesky(innovation, "innovation covariance R + A Sigma A^T")
-    solved = scipy.linalg.cho_solve(factor, gain_t.T, check_finite=False)  # S^-1 A Sigma, (m, P)
-    new_mean = mean + solved.T @ (obs - obs_matrix @ mean)
-    new_cov = symmetrize(cov - gain_t @ solved)
-    return new_mean, new_cov
+    """Posterior (mean (P,), cov (P, P)) of the weights given block observations.
+
+    The weights are D blocks of N (dimension by dimension, P = D N). Observation i (k of them) is
+    values[i] (b,) = A_i w + e_i, A_i the rows of H^T(z_i) for the b dimensions ``dims`` (an
+    index from dims_index; basis row psi[i] (N,) in the block of each of those dimensions),
+    e_i ~ N(0, noise_cov (b, b)) independent.
+    The block structure replaces a dense (k b, P) matrix, so A Sigma costs O(k b N P). With
+    S = A Sigma A^T + R = C C^T and W = C^-1 A Sigma:
+        mu* = mu + W^T C^-1 (y - A mu),   Sigma* = Sigma - W^T W
+    and W^T W is computed as a symmetric rank-k product (numpy uses BLAS syrk for X.T @ X), so
+    Sigma* stays exactly symmetric when Sigma is.
+    """
+    n_points, n_basis = psi.shape
+    n_weights, block = mean.size, values.shape[1]
+    n_dims = n_weights // n_basis
+    size = n_points * block
+    cov_rows = cov.reshape(n_dims, n_basis, n_weights)[dims]  # (b, N, P)
+    a_sigma = (psi @ cov_rows).transpose(1, 0, 2).reshape(size, n_weights)  # A Sigma, (k b, P)
+    cols = a_sigma.reshape(size, n_dims, n_basis)[:, dims]  # (k b, b, N)
+    innovation = (cols @ psi.T).transpose(0, 2, 1).reshape(size, size)  # A Sigma A^T
+    diagonal_blocks = innovation.reshape(n_points, block, n_points, block)
+    points = np.arange(n_points)
+    diagonal_blocks[points, :, points, :] += noise_cov
+    factor = cholesky_lower(symmetrize(innovation), "innovation covariance R + A Sigma A^T")
+    whitened = _solve_lower(factor, a_sigma)  # W, (k b, P)
+    predicted = psi @ mean.reshape(n_dims, n_basis)[dims].T  # (k, b)
+    step = _solve_lower(factor, (values - predicted).ravel())
+    return mean + whitened.T @ step, cov - whitened.T @ whitened
 
 
 def block_log_likelihood(
@@ -70,19 +103,18 @@ def block_log_likelihood(
     """
     n_points, n_basis = psi.shape
     block = values.shape[1]
-    noise_factor = _cholesky(noise_cov, "observation noise (model noise + given noise)")[0]
-    whitener = scipy.linalg.solve_triangular(noise_factor, np.eye(block), lower=True, check_finite=False)
+    noise_factor = cholesky_lower(noise_cov, "observation noise (model noise + given noise)")
+    whitener = _solve_lower(noise_factor, np.eye(block))
     precision = whitener.T @ whitener
     residual = values - psi @ mean.reshape(block, n_basis).T  # (k, b)
     weighted = residual @ precision
     projected = cov_factor.T @ (weighted.T @ psi).ravel()
     capacitance = cov_factor.T @ np.kron(precision, psi.T @ psi) @ cov_factor
     capacitance[np.diag_indices_from(capacitance)] += 1.0
-    cap_factor = _cholesky(symmetrize(capacitance), "Woodbury capacitance matrix")
-    quad = float(np.sum(weighted * residual)) - float(
-        projected @ scipy.linalg.cho_solve(cap_factor, projected, check_finite=False)
-    )
+    cap_factor = cholesky_lower(symmetrize(capacitance), "Woodbury capacitance matrix")
+    half = _solve_lower(cap_factor, projected)
+    quad = float(np.sum(weighted * residual)) - float(half @ half)
     log_det = n_points * 2.0 * np.sum(np.log(np.diag(noise_factor))) + 2.0 * np.sum(
-        np.log(np.diag(cap_factor[0]))
+        np.log(np.diag(cap_factor))
     )
     return -0.5 * (quad + log_det + values.size * np.log(2.0 * np.pi))

@@ -10,12 +10,12 @@ read-only (fitted arrays are shared, not copied, between a model and its conditi
 """
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from . import gaussian
 from .basis import GaussianBasis, default_width
@@ -64,6 +64,11 @@ class DemoStatistics:
     obs_noise_var: np.ndarray
     dim_variance: np.ndarray
     durations: np.ndarray
+
+    @functools.cached_property
+    def observed_index(self) -> slice | np.ndarray:
+        """Index of the observed dims for gaussian.condition (a slice when consecutive)."""
+        return gaussian.dims_index(np.asarray(self.observed_dims))
 
 
 @dataclass(frozen=True)
@@ -244,19 +249,28 @@ class IProMP:
         duration: float | None = None,
     ) -> IProMP:
         """Condition on checked inputs."""
+        return self._conditioned_on_basis(self._basis.evaluate_unchecked(phases), phases, values, noise_cov, sequential, duration)
+
+    def _conditioned_on_basis(
+        self,
+        psi: np.ndarray,
+        phases: np.ndarray,
+        values: np.ndarray,
+        noise_cov: np.ndarray,
+        sequential: bool,
+        duration: float | None,
+    ) -> IProMP:
+        """Condition on checked inputs whose basis rows psi (k, N) are already evaluated."""
         stats, state = self._require_fitted()
-        observed = np.asarray(stats.observed_dims)
-        n_dims = len(stats.dim_names)
-        psi = self._basis.evaluate_unchecked(phases)
+        observed = stats.observed_index
         mean, cov = state.mean, state.cov
         if sequential:
             for row in range(phases.size):
-                obs_matrix = gaussian.observation_matrix(psi[row : row + 1], observed, n_dims)
-                mean, cov = gaussian.condition(mean, cov, obs_matrix, values[row], noise_cov)
+                mean, cov = gaussian.condition(
+                    mean, cov, psi[row : row + 1], observed, values[row : row + 1], noise_cov
+                )
         else:
-            obs_matrix = gaussian.observation_matrix(psi, observed, n_dims)
-            stacked_noise = np.kron(np.eye(phases.size), noise_cov)
-            mean, cov = gaussian.condition(mean, cov, obs_matrix, values.ravel(), stacked_noise)
+            mean, cov = gaussian.condition(mean, cov, psi, observed, values, noise_cov)
         new_state = ConditioningState(
             mean=_frozen(mean),
             cov=_frozen(cov),
@@ -335,23 +349,21 @@ class IProMP:
 
     def mean_trajectory(self, phases: Any) -> np.ndarray:
         """Predicted mean H_t^T mu_w of every dimension, (len, D)."""
-        stats, state = self._require_fitted()
-        psi = self._basis(phases)
-        return psi @ state.mean.reshape(len(stats.dim_names), self._basis.n_basis).T
+        return self._mean_from_basis(self._basis(phases))
 
-    def _mean_at_checked(self, phase: np.ndarray) -> np.ndarray:
-        """Predicted mean (D,) at a checked phase array of shape (1,)."""
+    def _mean_from_basis(self, psi: np.ndarray) -> np.ndarray:
+        """Predicted mean (len, D) from evaluated basis rows psi (len, N)."""
         stats, state = self._require_fitted()
-        psi = self._basis.evaluate_unchecked(phase)
-        return (psi @ state.mean.reshape(len(stats.dim_names), self._basis.n_basis).T)[0]
+        return psi @ state.mean.reshape(len(stats.dim_names), self._basis.n_basis).T
 
     def covariance_trajectory(self, phases: Any) -> np.ndarray:
         """Predicted covariance H_t^T Sigma_w H_t + Sigma_y at each phase, (len, D, D)."""
         stats, state = self._require_fitted()
         psi = self._basis(phases)
         n_dims, n_basis = len(stats.dim_names), self._basis.n_basis
-        blocks = state.cov.reshape(n_dims, n_basis, n_dims, n_basis)
-        cov = np.einsum("ln,dnem,lm->lde", psi, blocks, psi, optimize=True)
+        left = psi @ state.cov.reshape(n_dims, n_basis, n_dims * n_basis)  # (D, len, D N)
+        cov = (left.reshape(n_dims, -1, n_dims, n_basis) * psi[None, :, None, :]).sum(axis=3)
+        cov = cov.transpose(1, 0, 2)  # (len, D, D)
         cov[:, np.arange(n_dims), np.arange(n_dims)] += stats.obs_noise_var
         return 0.5 * (cov + cov.transpose(0, 2, 1))
 
@@ -361,7 +373,8 @@ class IProMP:
         psi = self._basis(phases)
         n_dims, n_basis = len(stats.dim_names), self._basis.n_basis
         diagonal_blocks = np.einsum("dndm->dnm", state.cov.reshape(n_dims, n_basis, n_dims, n_basis))
-        return np.einsum("ln,dnm,lm->ld", psi, diagonal_blocks, psi, optimize=True) + stats.obs_noise_var
+        variance = ((psi @ diagonal_blocks) * psi).sum(axis=2)  # (D, len)
+        return variance.T + stats.obs_noise_var
 
     # ------------------------------------------------------------------ properties
     @property
@@ -544,6 +557,7 @@ class IProMP:
         for name, cov in (("prior_cov", prior_cov), ("weight_cov", weight_cov)):
             if not np.allclose(cov, cov.T, rtol=1e-12, atol=0.0):
                 raise content.error(f"array {prefix + name!r} is not symmetric")
+        prior_cov, weight_cov = gaussian.symmetrize(prior_cov), gaussian.symmetrize(weight_cov)
         obs_noise_var = array("obs_noise_var", (n_dims,))
         dim_variance = array("dim_variance", (n_dims,))
         durations = array("durations", (n_demos,))

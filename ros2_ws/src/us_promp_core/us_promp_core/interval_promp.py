@@ -171,15 +171,17 @@ class IntervalIProMP:
         new_rows = np.empty((phases.size, alpha.size))
         for row in range(phases.size):
             phase = phases[row : row + 1]
-            upper_mean = upper._mean_at_checked(phase)[observed]
-            lower_mean = lower._mean_at_checked(phase)[observed]
+            upper_psi = upper._basis.evaluate_unchecked(phase)
+            lower_psi = lower._basis.evaluate_unchecked(phase)
+            upper_mean = upper._mean_from_basis(upper_psi)[0, observed]
+            lower_mean = lower._mean_from_basis(lower_psi)[0, observed]
             crisp = alpha[observed] * upper_mean + (1.0 - alpha[observed]) * lower_mean
             step = self._gamma * (values[row] - crisp) * (upper_mean - lower_mean) / scale
             alpha[observed] = np.clip(alpha[observed] + step, 0.0, 1.0)
             if self._unobserved_alpha == "mean":
                 alpha[unobserved] = alpha[observed].mean()
-            upper = upper._conditioned(phase, values[row : row + 1], noise_cov, False, duration)
-            lower = lower._conditioned(phase, values[row : row + 1], noise_cov, False, duration)
+            upper = upper._conditioned_on_basis(upper_psi, phase, values[row : row + 1], noise_cov, False, duration)
+            lower = lower._conditioned_on_basis(lower_psi, phase, values[row : row + 1], noise_cov, False, duration)
             new_rows[row] = alpha
         return self._with(upper, lower, np.concatenate([history, new_rows]))
 
@@ -233,7 +235,9 @@ class IntervalIProMP:
         """Crisp prediction alpha * upper + (1 - alpha) * lower per dimension, (len, D)."""
         alpha = self.alpha
         checked = phases_array(phases)
-        return alpha * self._upper.mean_trajectory(checked) + (1.0 - alpha) * self._lower.mean_trajectory(checked)
+        upper = self._upper._mean_from_basis(self._upper._basis.evaluate_unchecked(checked))
+        lower = self._lower._mean_from_basis(self._lower._basis.evaluate_unchecked(checked))
+        return alpha * upper + (1.0 - alpha) * lower
 
     def covariance_trajectory(self, phases: Any) -> np.ndarray:
         """Crisp covariance per phase, (len, D, D): A C_upper A + B C_lower B with

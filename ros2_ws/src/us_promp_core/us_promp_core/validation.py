@@ -21,7 +21,7 @@ def finite_array(value: Any, name: str, ndim: int | None = None) -> np.ndarray:
         raise ValueError(f"{name} must be numeric: {error}") from None
     if ndim is not None and array.ndim != ndim:
         raise ValueError(f"{name} must be {ndim}-D, got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array.sum()) and not np.all(np.isfinite(array)):  # sum: one cheap pass
         raise ValueError(f"{name} contains NaN or Inf")
     return array
 
@@ -54,6 +54,8 @@ def positive_int(value: Any, name: str, minimum: int = 1) -> int:
 def phases_array(phases: Any, name: str = "phases") -> np.ndarray:
     """Phases as a (k,) array with every value in [0, 1]; k >= 1."""
     array = finite_array(phases, name, ndim=1)
+    if array.size and np.all((array >= 0.0) & (array <= 1.0)):  # fast path of the common case
+        return array
     if array.size == 0:
         raise ValueError(f"{name} is empty")
     if np.any(array < 0.0) or np.any(array > 1.0):
