@@ -18,5 +18,5 @@ setup(
     zip_safe=True,
     description="Cartesian admittance control, Pinocchio differential IK and safety supervisor, with admittance_node",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["admittance_node = us_admittance.admittance_node:main"]},
 )

@@ -41,6 +41,7 @@ class FlatTissuePlant:
                  tool_mass_kg: float | None = None, tool_com_m: tuple | None = None) -> None:
         self.kin = kinematics
         self.q = np.array(q0, dtype=float)
+        self._pose_q, self._pose = None, None
         self.surface_z = self.kin.forward(self.q).position[2] - surface_offset_m
         self.stiffness = stiffness_n_per_m
         self.tool_mass = params.tool_mass_kg if tool_mass_kg is None else tool_mass_kg
@@ -52,7 +53,9 @@ class FlatTissuePlant:
 
     @property
     def pose(self):
-        return self.kin.forward(self.q)
+        if self._pose_q is None or not np.array_equal(self._pose_q, self.q):
+            self._pose_q, self._pose = self.q.copy(), self.kin.forward(self.q)
+        return self._pose
 
     def indentation(self) -> float:
         return max(0.0, self.surface_z - self.pose.position[2])

@@ -19,8 +19,8 @@ from typing import Any, Mapping
 MODES: tuple[str, ...] = ("hand_guiding", "tracking", "hold")
 PROBE_AXIS = 2  # index of the probe z axis (beam) in a probe-frame 6-vector
 
-# Panda "ready" posture, a good elbow-up configuration above the table (rad).
-READY_POSTURE: tuple[float, ...] = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+# Elbow-up posture with the probe pointing down in front of the robot (rad), as the simulator's rest posture.
+READY_POSTURE: tuple[float, ...] = (0.0, -0.2, 0.0, -2.2, 0.0, 2.0, 0.785)
 
 
 class ParameterError(ValueError):
@@ -146,7 +146,7 @@ class AdmittanceParams:
                                  "refused (probe in contact, wrong tool model or wrong sign).", "N", 0.0, 10.0)
     tool_mass_kg: float = _p(0.651, "tool.mass_kg", "Mass the F/T sensor carries (everything below its "
                              "measuring joint), removed from the reading.", "kg", 0.0, 5.0)
-    tool_com_m: tuple[float, ...] = _p((0.0, 0.0, -0.0945), "tool.com_m", "Centre of gravity of that "
+    tool_com_m: tuple[float, ...] = _p((0.0, 0.0, -0.09447), "tool.com_m", "Centre of gravity of that "
                                        "mass in the probe frame.", "m", -0.5, 0.5, 3)
 
     # safety
@@ -195,7 +195,7 @@ class AdmittanceParams:
                                        "rad", 0.01, 0.5)
     posture: tuple[float, ...] = _p(READY_POSTURE, "ik.posture", "Joint posture the null-space term "
                                     "pulls towards.", "rad", -3.2, 4.0, 7)
-    posture_gain: float = _p(0.5, "ik.posture_gain", "Gain of the null-space posture term (0: off).",
+    posture_gain: float = _p(0.2, "ik.posture_gain", "Gain of the null-space posture term (0: off).",
                              "1/s", 0.0, 10.0)
 
     def __post_init__(self) -> None:

@@ -181,8 +181,8 @@ class Retraction:
     within ``tolerance``.
     """
 
-    GAIN_PER_S = 4.0  # servo gain (1/s): 10 mm/s cap -> the last 2.5 mm are slowed down
-    TOLERANCE_M = 0.0005
+    GAIN_PER_S = 4.0  # servo gain (1/s): with a 10 mm/s cap the last 2.5 mm are slowed down
+    TOLERANCE_M = 1e-4
 
     def __init__(self, start: Pose, distance: float, speed: float, max_angular: float) -> None:
         self.goal = Pose(start.position - distance * start.probe_axis, start.rotation.copy())
