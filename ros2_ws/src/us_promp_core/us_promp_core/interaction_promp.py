@@ -249,7 +249,8 @@ class IProMP:
         duration: float | None = None,
     ) -> IProMP:
         """Condition on checked inputs."""
-        return self._conditioned_on_basis(self._basis.evaluate_unchecked(phases), phases, values, noise_cov, sequential, duration)
+        psi = self._basis.evaluate_unchecked(phases)
+        return self._conditioned_on_basis(psi, phases, values, noise_cov, sequential, duration)
 
     def _conditioned_on_basis(
         self,
@@ -276,7 +277,7 @@ class IProMP:
             cov=_frozen(cov),
             phases=_frozen(np.concatenate([state.phases, phases])),
             values=_frozen(np.concatenate([state.values, values])),
-            noises=_frozen(np.concatenate([state.noises, np.broadcast_to(noise_cov, (phases.size, *noise_cov.shape))])),
+            noises=_frozen(np.concatenate([state.noises, np.repeat(noise_cov[None], phases.size, axis=0)])),
             duration=state.duration if duration is None else duration,
         )
         return self._with_state(new_state)
@@ -306,7 +307,11 @@ class IProMP:
                 ) from None
         noise_block = np.diag(stats.obs_noise_var[observed]) + noise_cov
         return gaussian.block_log_likelihood(
-            state.mean[index], self._observed_cov_factor, self._basis.evaluate_unchecked(phases), values, noise_block
+            state.mean[index],
+            self._observed_cov_factor,
+            self._basis.evaluate_unchecked(phases),
+            values,
+            noise_block,
         )
 
     def estimate_duration(

@@ -180,8 +180,9 @@ class IntervalIProMP:
             alpha[observed] = np.clip(alpha[observed] + step, 0.0, 1.0)
             if self._unobserved_alpha == "mean":
                 alpha[unobserved] = alpha[observed].mean()
-            upper = upper._conditioned_on_basis(upper_psi, phase, values[row : row + 1], noise_cov, False, duration)
-            lower = lower._conditioned_on_basis(lower_psi, phase, values[row : row + 1], noise_cov, False, duration)
+            value = values[row : row + 1]
+            upper = upper._conditioned_on_basis(upper_psi, phase, value, noise_cov, False, duration)
+            lower = lower._conditioned_on_basis(lower_psi, phase, value, noise_cov, False, duration)
             new_rows[row] = alpha
         return self._with(upper, lower, np.concatenate([history, new_rows]))
 
@@ -254,7 +255,8 @@ class IntervalIProMP:
         """Diagonal of covariance_trajectory, (len, D)."""
         alpha = self.alpha
         checked = phases_array(phases)
-        return alpha * self._upper.variance_trajectory(checked) + (1.0 - alpha) * self._lower.variance_trajectory(checked)
+        upper, lower = self._upper.variance_trajectory(checked), self._lower.variance_trajectory(checked)
+        return alpha * upper + (1.0 - alpha) * lower
 
     # ------------------------------------------------------------------ properties
     @property
