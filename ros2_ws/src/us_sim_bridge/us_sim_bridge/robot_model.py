@@ -43,6 +43,7 @@ class ProbeGeometry:
     body_thickness: float = 0.022  # elevation (y)
     body_length: float = 0.120  # along the beam (z), sensor face to probe face
     body_mass: float = 0.35
+    face_mass: float = 0.001  # the massless-in-spirit ``probe`` link (PyBullet needs a mass)
     flange_yaw_rad: float = -math.pi / 4
 
     @property
@@ -52,13 +53,25 @@ class ProbeGeometry:
 
     @property
     def tool_mass_kg(self) -> float:
-        """Mass hanging below the F/T measuring plane: the probe body (kg)."""
-        return self.body_mass
+        """Mass the F/T sensor carries (kg): every link below ``ft_sensor_joint``.
+
+        The simulated sensor measures at ``ft_sensor_joint`` (the flange), so this is the sensor
+        body, the probe body and the face link.
+        """
+        return self.sensor_mass + self.body_mass + self.face_mass
 
     @property
     def tool_com_in_sensor_m(self) -> tuple[float, float, float]:
-        """Centre of gravity of the probe body in the ``ft_sensor`` frame (m)."""
-        return (0.0, 0.0, self.body_length / 2.0)
+        """Centre of gravity of that mass in the ``ft_sensor`` frame (origin at the flange, m)."""
+        moment = (self.sensor_mass * self.sensor_length / 2.0
+                  + self.body_mass * (self.sensor_length + self.body_length / 2.0)
+                  + self.face_mass * self.flange_to_face_m)
+        return (0.0, 0.0, moment / self.tool_mass_kg)
+
+    @property
+    def tool_com_in_probe_m(self) -> tuple[float, float, float]:
+        """The same centre of gravity in the ``probe`` frame (m); z < 0: above the face."""
+        return (0.0, 0.0, self.tool_com_in_sensor_m[2] - self.flange_to_face_m)
 
 
 DEFAULT_PROBE = ProbeGeometry()
@@ -137,7 +150,7 @@ def panda_probe_urdf_text(probe: ProbeGeometry = DEFAULT_PROBE) -> str:
   <link name="{PROBE_LINK}">
     <inertial>
       <origin rpy="0 0 0" xyz="0 0 0"/>
-      <mass value="0.001"/>
+      <mass value="{probe.face_mass!r}"/>
       <inertia ixx="1e-7" ixy="0" ixz="0" iyy="1e-7" iyz="0" izz="1e-7"/>
     </inertial>
   </link>

@@ -13,6 +13,7 @@ kept on load (``extra``) and written back on save. Every error names the scenari
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -186,6 +187,16 @@ def save_scenarios(path: str | os.PathLike, scenarios: list[Scenario]) -> None:
     """Write a scenario file (format version 1)."""
     doc = {"version": FORMAT_VERSION, "scenarios": [s.to_json() for s in scenarios]}
     Path(path).write_text(json.dumps(doc, indent=1) + "\n")
+
+
+def scenario_seed(scenario: Scenario) -> int:
+    """A reproducible 63-bit seed from the scenario's whole content (name, placement, extra fields).
+
+    Seeds everything random that belongs to a scenario (tissue texture, image noise), so a
+    scenario renders the same wherever it comes from.
+    """
+    text = json.dumps(scenario.to_json(), sort_keys=True, separators=(",", ":"))
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little") >> 1
 
 
 # --- random scenarios -------------------------------------------------------------------------
