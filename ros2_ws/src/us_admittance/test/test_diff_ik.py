@@ -3,7 +3,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from us_admittance.diff_ik import DifferentialIk, damped_pinv, null_space_projector
+from us_admittance.diff_ik import DifferentialIk, damped_pinv_and_null_projector
 from us_admittance.kinematics import Pose
 from us_admittance.params import READY_POSTURE
 
@@ -82,7 +82,15 @@ def test_posture_term_does_not_move_the_probe(kinematics, q_down):
 
 def test_null_space_projector_and_damped_pinv(kinematics, q_down):
     jac = kinematics.evaluate(q_down).jacobian_world
-    n = null_space_projector(jac)
+    pinv, n = damped_pinv_and_null_projector(jac, 0.02)
     np.testing.assert_allclose(jac @ n, 0.0, atol=1e-12)
     np.testing.assert_allclose(n @ n, n, atol=1e-12)
-    np.testing.assert_allclose(jac @ damped_pinv(jac, 1e-6), np.eye(6), atol=1e-6)
+    np.testing.assert_allclose(pinv, jac.T @ np.linalg.inv(jac @ jac.T + 0.02**2 * np.eye(6)), atol=1e-10)
+    np.testing.assert_allclose(jac @ damped_pinv_and_null_projector(jac, 1e-6)[0], np.eye(6), atol=1e-6)
+
+
+def test_damped_pinv_with_fewer_joints_than_task_rows(kinematics, q_down):
+    jac = kinematics.evaluate(q_down).jacobian_world[:, :4]  # 6 x 4, as after fixing 3 joints
+    pinv, n = damped_pinv_and_null_projector(jac, 0.02)
+    np.testing.assert_allclose(pinv, np.linalg.solve(jac.T @ jac + 0.02**2 * np.eye(4), jac.T), atol=1e-10)
+    assert n.shape == (4, 4) and np.allclose(n, 0.0)

@@ -108,6 +108,12 @@ class AdmittanceController:
         self._deadband[PROBE_AXIS] = 0.0
         self._selected = np.array(p.selected_axes, dtype=bool)
         self._mass = np.array(p.mass)
+        self._gains = {}  # mode -> (stiffness, damping), probe frame
+        self._gains_mode: Mode | None = None  # the mode whose gains the law holds
+        for mode in Mode:
+            k = np.array(p.hand_guiding_stiffness if mode is Mode.HAND_GUIDING else p.stiffness)
+            self._gains[mode] = (k, damping_from_ratio(self._mass, k, np.array(p.damping_ratio),
+                                                       np.array(p.free_damping)))
         self._q: np.ndarray | None = None
         self._raw_wrench: np.ndarray | None = None
         self._target: Pose | None = None
@@ -305,17 +311,14 @@ class AdmittanceController:
         self._previous_twist = twist
         return self._output(qdot, State.RETRACTING, limits | ik_limits, stale, twist)
 
-    def _mode_stiffness(self) -> np.ndarray:
-        p = self.params
-        return np.array(p.hand_guiding_stiffness if self.mode is Mode.HAND_GUIDING else p.stiffness)
-
     def _active_cycle(self, kin: KinematicState, filtered: np.ndarray, stale: tuple[str, ...]) -> ControlOutput:
         p = self.params
         pose = kin.pose
-        stiffness = self._mode_stiffness()
+        stiffness, damping = self._gains[self.mode]
         stiff = stiffness > 0.0
-        self.law.set_gains(self._mass, damping_from_ratio(self._mass, stiffness, np.array(p.damping_ratio),
-                                                          np.array(p.free_damping)), stiffness)
+        if self._gains_mode is not self.mode:  # re-discretise only on a mode change
+            self.law.set_gains(self._mass, damping, stiffness)
+            self._gains_mode = self.mode
         if self._capture_reference:
             self._reference = pose
             self._capture_reference = False

@@ -29,22 +29,20 @@ class IkResult:
     velocity_scale: float = 1.0  # < 1: scaled down to meet the velocity limits
 
 
-def damped_pinv(jacobian: np.ndarray, damping: float) -> np.ndarray:
-    """``J^T (J J^T + damping^2 I)^-1`` (n x m)."""
-    jjt = jacobian @ jacobian.T
-    jjt[np.diag_indices_from(jjt)] += damping * damping
-    return np.linalg.solve(jjt, jacobian).T
+def damped_pinv_and_null_projector(jacobian: np.ndarray, damping: float, rank_tolerance: float = 1e-6
+                                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Damped inverse ``J^T (J J^T + lambda^2 I)^-1`` and the exact null-space projector of ``J``.
 
-
-def null_space_projector(jacobian: np.ndarray, rank_tolerance: float = 1e-6) -> np.ndarray:
-    """Exact orthogonal projector onto the null space of ``jacobian`` (n x n), from its SVD.
-
-    Exact (not the damped ``I - J# J``), so posture motion never leaks into the probe twist.
+    Both from one SVD ``J = U S V^T``: ``V diag(s / (s^2 + lambda^2)) U^T`` and ``V0 V0^T`` (``V0``:
+    right singular vectors of the singular values below ``rank_tolerance * s_max``). The projector
+    is exact, not the damped ``I - J# J``, so posture motion never leaks into the probe twist.
     """
-    _, singular, vt = np.linalg.svd(jacobian, full_matrices=True)
-    rank = int(np.sum(singular > rank_tolerance * max(float(singular[0]), 1e-12))) if singular.size else 0
+    u, s, vt = np.linalg.svd(jacobian, full_matrices=True)
+    rank = int(np.count_nonzero(s > rank_tolerance * max(float(s[0]), 1e-12))) if s.size else 0
+    k = s.size
+    pinv = (vt[:k].T * (s / (s * s + damping * damping))) @ u[:, :k].T
     basis = vt[rank:]
-    return basis.T @ basis
+    return pinv, basis.T @ basis
 
 
 class DifferentialIk:
@@ -84,8 +82,8 @@ class DifferentialIk:
             if idx.size == 0:
                 break
             jac = jacobian[:, idx]
-            pinv = damped_pinv(jac, self.damping)
-            sub = pinv @ task + null_space_projector(jac) @ posture[idx]
+            pinv, null = damped_pinv_and_null_projector(jac, self.damping)
+            sub = pinv @ task + null @ posture[idx]
             over = np.maximum(sub - hi[idx], lo[idx] - sub)  # > 0: bound broken
             worst = int(np.argmax(over))
             if over[worst] <= 1e-12:

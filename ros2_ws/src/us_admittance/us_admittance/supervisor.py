@@ -128,7 +128,7 @@ class Workspace:
 def clamp_norm(vector: np.ndarray, limit: float) -> tuple[np.ndarray, bool]:
     """Scale ``vector`` down to norm ``limit`` if longer; (vector, True if scaled)."""
     vector = np.asarray(vector, dtype=float)
-    norm = float(np.linalg.norm(vector))
+    norm = math.sqrt(float(vector @ vector))
     if norm <= limit:
         return vector.copy(), False
     return vector * (limit / norm), True
