@@ -52,7 +52,7 @@ class RenderParams:
     dynamic_range_db: float = 55.0
     reference_db: float = 30.0  # amplitude (dB re mean tissue intensity) shown as white
     psf_sigma_axial_m: float = 0.12e-3
-    psf_sigma_lateral_m: float = 0.30e-3
+    psf_sigma_lateral_m: float = 0.22e-3
     speckle_voxel_m: float = 0.12e-3
     heterogeneity: float = 0.40  # relative std of the tissue echogenicity (lobules)
     skin_thickness_m: float = 1.6e-3
