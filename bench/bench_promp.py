@@ -9,19 +9,23 @@ Targets on the 2-core machine: fit <= 50 ms, one update + 200-phase prediction <
 The prediction grid is the same every repetition (as in a control loop, where the basis of the
 grid is cached); one row uses a new grid each time for comparison.
 
-Run: scripts/bench promp. Set OPENBLAS_NUM_THREADS=1 to see single-threaded BLAS (on a shared
-2-core machine, small matrices are often faster that way).
+Run: scripts/bench promp. BLAS runs single-threaded unless OPENBLAS_NUM_THREADS is already set:
+on this shared 2-core machine multi-threaded OpenBLAS makes these small products many times
+slower whenever other jobs run (export OPENBLAS_NUM_THREADS=2 to measure that).
 """
 from __future__ import annotations
 
 import os
-import time
-from collections.abc import Callable
 
-import numpy as np
-from movement_primitives.promp import ProMP
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads OpenBLAS
 
-from us_promp_core import IntervalIProMP, IProMP
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+
+import numpy as np  # noqa: E402
+from movement_primitives.promp import ProMP  # noqa: E402
+
+from us_promp_core import IntervalIProMP, IProMP  # noqa: E402
 
 N_DEMOS, N_DIMS, N_OBSERVED, N_SAMPLES, N_BASIS = 50, 10, 4, 200, 20
 RIDGE, NOISE = 1e-6, 1e-4
