@@ -101,3 +101,9 @@ def test_unknown_ros_name_is_refused():
 def test_integers_for_float_parameters_become_floats():
     p = AdmittanceParams.from_ros({"admittance.mass": [1, 1, 1, 1, 1, 1], "control_rate_hz": 200})
     assert all(isinstance(v, float) for v in p.mass) and isinstance(p.control_rate_hz, float)
+
+
+def test_docs_list_every_parameter():
+    doc = (Path(__file__).resolve().parents[5] / "docs" / "admittance.md").read_text()
+    missing = [spec.name for _, spec, _ in specs() if f"`{spec.name}`" not in doc]
+    assert not missing, f"docs/admittance.md lacks {missing}"

@@ -127,8 +127,9 @@ class AdmittanceParams:
     hard_force_limit_n: float = _p(20.0, "force.hard_limit_n", "Contact force magnitude that latches "
                                    "the force fault (stop, retract, wait for ~/reset).", "N", 1.0, 60.0)
     contact_lost_n: float = _p(0.5, "force.contact_lost_n", "Contact force below which contact counts "
-                               "as lost (tracking/hold: in-plane motion stops and the probe approaches "
-                               "at force.approach_speed_mps).", "N", 0.05, 10.0)
+                               "as lost (tracking: in-plane motion stops and the probe approaches at "
+                               "force.approach_speed_mps; hold: everything stops; hand_guiding: only the "
+                               "approach speed is capped).", "N", 0.05, 10.0)
     approach_speed_mps: float = _p(0.005, "force.approach_speed_mps", "Maximum speed into the tissue "
                                    "while out of contact.", "m/s", 1e-4, 0.05)
 
@@ -160,7 +161,7 @@ class AdmittanceParams:
                                                 "on the change of the commanded angular velocity.",
                                                 "rad/s^2", 1e-3, 50.0)
     max_joint_step_rad: float = _p(0.004, "safety.max_joint_step_rad", "Largest joint displacement one "
-                                   "control cycle may command (|qdot| / rate).", "rad", 1e-4, 0.05)
+                                   "control cycle may command (joint speed / control rate).", "rad", 1e-4, 0.05)
     retract_distance_m: float = _p(0.02, "safety.retract_distance_m", "Distance retracted along -z of "
                                    "the probe (away from tissue) after a force fault.", "m", 0.0, 0.1)
     retract_speed_mps: float = _p(0.01, "safety.retract_speed_mps", "Speed of that retraction.", "m/s",
