@@ -104,6 +104,6 @@ def test_integers_for_float_parameters_become_floats():
 
 
 def test_docs_list_every_parameter():
-    doc = (Path(__file__).resolve().parents[5] / "docs" / "admittance.md").read_text()
+    doc = (Path(__file__).resolve().parents[4] / "docs" / "admittance.md").read_text()
     missing = [spec.name for _, spec, _ in specs() if f"`{spec.name}`" not in doc]
     assert not missing, f"docs/admittance.md lacks {missing}"
