@@ -38,7 +38,7 @@ class UNetConfig:
     num_res_units: residual units per level (MONAI ``UNet``).
     """
 
-    image_size: int = 128
+    image_size: int = 96
     channels: tuple[int, ...] = (8, 16, 32, 64, 128)
     strides: tuple[int, ...] = (2, 2, 2, 2)
     num_res_units: int = 1
