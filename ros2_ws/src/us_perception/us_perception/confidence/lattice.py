@@ -1,0 +1,168 @@
+"""The 8-neighbour lattice of the Karamalis random-walk confidence map, as index arrays.
+
+Index conventions (used by every confidence module):
+
+- pixel (r, c): r = row = depth (0 at the probe face), c = column = lateral; 0-based.
+- unknowns: the pixels of rows 1 .. H-2 (row 0 is the source, label 1; row H-1 the sink, label 0),
+  numbered row-major: u = (r - 1) * W + c.
+- edges, in this fixed order (each undirected edge once, listed by its upper-left end):
+  vertical (r, c)-(r+1, c); diagonal (r, c)-(r+1, c+1); anti-diagonal (r, c+1)-(r+1, c);
+  horizontal (r, c)-(r, c+1). Only the vertical edges are free of the gamma penalty.
+
+The system matrix is the Laplacian restricted to the unknowns, A = D - W_uu (D = weighted degree
+over all neighbours, seeds included), and the right-hand side is the weight each unknown sends to
+the source row. Its sparsity pattern depends only on (H, W), so it is built once per shape here
+and only the values change per frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+# float64 machine epsilon: the reference adds it to the range in its min-max normalisation.
+EPS = float(np.finfo(np.float64).eps)
+# Floor added to every edge weight (the reference's "10e-6").
+WEIGHT_FLOOR = 1e-5
+
+
+def edge_differences(image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Absolute intensity differences on the four edge families (vertical, diagonal, anti, horizontal).
+
+    Shapes: (H-1, W), (H-1, W-1), (H-1, W-1), (H, W-1); entry [r, c] is the edge whose upper-left
+    end is pixel (r, c) (for the anti-diagonal: the edge (r, c+1)-(r+1, c)).
+    """
+    vertical = np.abs(image[1:, :] - image[:-1, :])
+    diagonal = np.abs(image[1:, 1:] - image[:-1, :-1])
+    anti = np.abs(image[1:, :-1] - image[:-1, 1:])
+    horizontal = np.abs(image[:, 1:] - image[:, :-1])
+    return vertical, diagonal, anti, horizontal
+
+
+def edge_weights(
+    image: np.ndarray, beta: float, gamma: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Random-walk weights exp(-beta s) + 1e-5 on the four edge families of a (weighted) image.
+
+    s is the reference's normalisation: differences scaled by their maximum, gamma added on the
+    diagonal, anti-diagonal and horizontal edges, scaled by the new maximum (the reference
+    normalises together with the zero diagonal entries of its Laplacian, so the minimum is 0 and
+    min-max reduces to s / (max(s) + eps)).
+    """
+    families = edge_differences(image)
+    first_max = max((float(f.max()) for f in families if f.size), default=0.0)
+    scaled = [f / (first_max + EPS) for f in families]
+    for k in (1, 2, 3):
+        scaled[k] += gamma
+    second_max = max([0.0] + [float(f.max()) for f in scaled if f.size])
+    denom = second_max + EPS
+    return tuple(np.exp(-beta * (f / denom)) + WEIGHT_FLOOR for f in scaled)  # type: ignore[return-value]
+
+
+def weighted_degree(weights: tuple[np.ndarray, ...], shape: tuple[int, int]) -> np.ndarray:
+    """Sum of the weights of all edges at each pixel, shape (H, W)."""
+    vertical, diagonal, anti, horizontal = weights
+    deg = np.zeros(shape)
+    deg[1:, :] += vertical
+    deg[:-1, :] += vertical
+    deg[1:, 1:] += diagonal
+    deg[:-1, :-1] += diagonal
+    deg[1:, :-1] += anti
+    deg[:-1, 1:] += anti
+    deg[:, 1:] += horizontal
+    deg[:, :-1] += horizontal
+    return deg
+
+
+def source_rhs(weights: tuple[np.ndarray, ...], width: int) -> np.ndarray:
+    """Right-hand side on the unknowns' first row (image row 1): weight to the source row, (W,)."""
+    vertical, diagonal, anti, _ = weights
+    rhs = vertical[0].copy()
+    if width > 1:
+        rhs[1:] += diagonal[0]
+        rhs[:-1] += anti[0]
+    return rhs
+
+
+@dataclass(frozen=True)
+class LatticePattern:
+    """Lower-triangular CSC pattern of A for one image shape, and where each weight goes in it.
+
+    `rows`, `cols`: CSC-ordered (column-major, rows sorted) coordinates of the lower triangle.
+    `diag_slot[u]`: position of A[u, u] in the value array.
+    `offdiag_slot[family]`: positions of the edges of that family (vertical, diagonal, anti,
+    horizontal) whose both ends are unknowns, in the order of the weight slice `family[1:-1]`.
+    """
+
+    height: int
+    width: int
+    rows: np.ndarray
+    cols: np.ndarray
+    diag_slot: np.ndarray
+    offdiag_slot: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+    @property
+    def n_unknowns(self) -> int:
+        """Number of unknown pixels, (H - 2) * W."""
+        return (self.height - 2) * self.width
+
+    def values(self, weights: tuple[np.ndarray, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """CSC value array of the lower triangle of A, and the right-hand side b (both float64)."""
+        h, w = self.height, self.width
+        vertical, diagonal, anti, horizontal = weights
+        vals = np.empty(self.rows.size)
+        vals[self.diag_slot] = weighted_degree(weights, (h, w))[1:-1].ravel()
+        # Off-diagonals between two unknowns: both ends in image rows 1 .. H-2.
+        vals[self.offdiag_slot[0]] = -vertical[1:-1].ravel()
+        vals[self.offdiag_slot[1]] = -diagonal[1:-1].ravel()
+        vals[self.offdiag_slot[2]] = -anti[1:-1].ravel()
+        vals[self.offdiag_slot[3]] = -horizontal[1:-1].ravel()
+        rhs = np.zeros(self.n_unknowns)
+        rhs[:w] = source_rhs(weights, w)
+        return vals, rhs
+
+
+def _inner_edge_ends(h: int, w: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Unknown indices of the two ends of the edges between two unknowns, per family.
+
+    Same order as the weight slices `family[1:-1]` (image rows 1 .. H-2 as upper ends).
+    """
+    grid = np.arange((h - 2) * w).reshape(h - 2, w)  # unknown index of image rows 1 .. H-2
+    return [
+        (grid[:-1, :].ravel(), grid[1:, :].ravel()),  # vertical
+        (grid[:-1, :-1].ravel(), grid[1:, 1:].ravel()),  # diagonal
+        (grid[:-1, 1:].ravel(), grid[1:, :-1].ravel()),  # anti-diagonal
+        (grid[:, :-1].ravel(), grid[:, 1:].ravel()),  # horizontal
+    ]
+
+
+@lru_cache(maxsize=8)
+def lattice_pattern(height: int, width: int) -> LatticePattern:
+    """Build (and cache per shape) the CSC pattern of A for an H x W image; needs H >= 3."""
+    if height < 3 or width < 1:
+        raise ValueError(f"the confidence map needs an image of at least 3 rows and 1 column, got {height} x {width}")
+    n = (height - 2) * width
+    ends = _inner_edge_ends(height, width)
+    # Lower triangle: (row, col) = (larger index, smaller index).
+    row_parts = [np.arange(n)] + [np.maximum(a, b) for a, b in ends]
+    col_parts = [np.arange(n)] + [np.minimum(a, b) for a, b in ends]
+    rows = np.concatenate(row_parts)
+    cols = np.concatenate(col_parts)
+    order = np.lexsort((rows, cols))  # column-major, rows ascending within a column
+    slot = np.empty_like(order)
+    slot[order] = np.arange(order.size)
+    sizes = np.cumsum([0] + [p.size for p in row_parts])
+    parts = [slot[sizes[k] : sizes[k + 1]] for k in range(len(row_parts))]
+    rows, cols = rows[order], cols[order]
+    for arr in (rows, cols, *parts):
+        arr.setflags(write=False)
+    return LatticePattern(
+        height=height,
+        width=width,
+        rows=rows,
+        cols=cols,
+        diag_slot=parts[0],
+        offdiag_slot=(parts[1], parts[2], parts[3], parts[4]),
+    )

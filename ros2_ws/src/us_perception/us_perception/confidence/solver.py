@@ -1,0 +1,40 @@
+"""Sparse Cholesky (CHOLMOD through cvxopt) for the confidence-map system of one image shape.
+
+The matrix pattern is fixed by the shape (see lattice.py), so the symbolic analysis (fill-reducing
+ordering, elimination tree, supernodes) is done once here and every frame only refactorises the
+numbers and solves. The system matrix is built from arrays once; afterwards its value array is
+overwritten in place (no per-frame conversion through Python lists).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from cvxopt import cholmod, matrix, spmatrix
+
+from .lattice import LatticePattern
+
+
+class LaplacianSolver:
+    """Solves A x = b for the lower-triangular CSC pattern of one LatticePattern (not thread-safe)."""
+
+    def __init__(self, pattern: LatticePattern) -> None:
+        self.pattern = pattern
+        n = pattern.n_unknowns
+        placeholder = matrix(np.ones(pattern.rows.size))
+        rows = matrix(pattern.rows.astype(np.int64))
+        cols = matrix(pattern.cols.astype(np.int64))
+        # The values are placeholders: the symbolic analysis only reads the pattern.
+        self._matrix = spmatrix(placeholder, rows, cols, (n, n))
+        # cvxopt stores CSC with sorted rows; the pattern's value slots rely on that order.
+        if not (np.array_equal(np.asarray(self._matrix.I).ravel(), pattern.rows)
+                and np.array_equal(np.asarray(self._matrix.J).ravel(), pattern.cols)):
+            raise RuntimeError("cvxopt reordered the confidence-map pattern; value slots would be wrong")
+        self._factor = cholmod.symbolic(self._matrix, uplo="L")
+
+    def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """Refactorise with new lower-triangle values and return x (float64, n_unknowns)."""
+        self._matrix.V = matrix(values)
+        cholmod.numeric(self._matrix, self._factor)
+        solution = matrix(rhs)
+        cholmod.solve(self._factor, solution)
+        return np.asarray(solution).ravel()
