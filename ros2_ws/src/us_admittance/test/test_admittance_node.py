@@ -199,7 +199,7 @@ class Rig:
 
 @pytest.fixture
 def rig(context, make_plant):
-    params = {"use_sim_time": True, "mode": "hand_guiding"}
+    params = {"use_sim_time": True, "mode": "hand_guiding", "safety.retract_distance_m": 0.005}  # short runs
     node = AdmittanceNode(context=context, parameter_overrides=overrides(params))
     plant = make_plant(AdmittanceParams(mode="hand_guiding"), surface_offset_m=0.001)
     r = Rig(context, node, plant)
@@ -265,7 +265,7 @@ def test_node_services_reset_and_set_mode(rig):
     status = {kv.key: kv.value for kv in rig.statuses[-1].values}
     assert status["fault"] == "force_limit" and rig.statuses[-1].level == DiagnosticStatus.ERROR
     rig.plant.surface_z -= 0.03
-    run(rig, 3.0)
+    run(rig, 1.0)
     assert np.all(rig.commands[-1][1] == 0.0) and rig.node.controller.faults.active
     response = rig.call("/admittance/reset")
     assert response.success and "force_limit" in response.message

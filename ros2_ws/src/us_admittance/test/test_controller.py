@@ -346,3 +346,16 @@ def test_status_values_name_mode_fault_force_and_limits(make_plant):
     keys = dict(plant.run(0.5).status_values())
     assert {"mode", "state", "fault", "contact_force_n", "force_setpoint_n", "limits_hit", "stale_inputs"} <= set(keys)
     assert keys["mode"] == "hand_guiding" and keys["fault"] == "none"
+
+
+def test_clock_going_back_re_activates_at_the_current_pose(make_plant):
+    plant = make_plant(AdmittanceParams(mode="hold"), surface_offset_m=0.0)
+    settle(plant, 1.0)
+    plant.q = plant.q + np.array([0.05, 0, 0, 0, 0, 0, 0])  # the simulator is reset elsewhere...
+    plant.t = 0.0  # ...and its clock restarts
+    plant.feed()
+    out = plant.controller.step(plant.t)
+    assert out.state is State.STOPPED and np.all(out.qdot == 0.0) and "clock" in out.note
+    start = plant.pose.position.copy()
+    plant.run(1.0)
+    assert np.linalg.norm(plant.pose.position - start) < 1e-5  # holds the new pose, not the old one

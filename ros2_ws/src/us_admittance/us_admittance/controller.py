@@ -3,7 +3,8 @@
 One `step` (period ``dt = 1 / control_rate_hz`` of the caller's clock, sim time in the node):
 
 1. watchdogs: joint states and wrench (and the target, in tracking) must be fresh, else zero
-   velocity (state ``stopped``; on recovery the controller re-activates, holding the pose);
+   velocity (state ``stopped``; on recovery the controller re-activates, holding the pose); a clock
+   that goes back (a simulator reset) also stops and re-activates;
 2. latched fault: retract (force fault) or stay still until `reset`;
 3. FK + Jacobian (Pinocchio); the F/T reading becomes the external wrench on the probe (tool
    weight and tare removed, `wrench_filter`), filtered; an external force magnitude above the
@@ -127,6 +128,7 @@ class AdmittanceController:
         self._tare_pending = p.tare_on_activation
         self._tare_samples: list[np.ndarray] = []
         self._capture_reference = True
+        self._last_now: float | None = None
         self.rejected = {"joint_states": 0, "wrench": 0, "target": 0}
         self.note = ""
 
@@ -224,8 +226,13 @@ class AdmittanceController:
 
     def _step(self, now: float) -> ControlOutput:
         stale = self._stale_inputs(now)
+        clock_went_back = self._last_now is not None and now < self._last_now
+        self._last_now = now
         if self.faults.active:
             return self._faulted_output(stale)
+        if clock_went_back:  # e.g. the simulator was reset: whatever was held no longer applies
+            self.note = "clock jumped back: re-activating"
+            return self._stop(State.STOPPED, stale)
         if "joint_states" in stale or "wrench" in stale:
             return self._stop(State.STOPPED if self._activated_once else State.WAITING, stale)
         kin = self.kinematics.evaluate(self._q)
