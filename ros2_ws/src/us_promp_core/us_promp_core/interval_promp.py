@@ -275,6 +275,27 @@ class IntervalIProMP:
         return self._require_fitted()[-1]
 
     @property
+    def weight_mean(self) -> np.ndarray:
+        """Alpha-blend of the upper and lower weight means, (D*N,), dimension by dimension.
+
+        The two models use different bases, so this is a summary of the pair (what the crisp
+        blend does per dimension), not the weights of one basis; predict with mean_trajectory.
+        """
+        a = np.repeat(self.alpha, self.n_basis)
+        return a * self._upper.weight_mean + (1.0 - a) * self._lower.weight_mean
+
+    @property
+    def weight_cov(self) -> np.ndarray:
+        """Alpha-blend of the weight covariances, A C_upper A + B C_lower B, (D*N, D*N).
+
+        A = diag(sqrt(alpha)), B = diag(sqrt(1 - alpha)) per weight, as covariance_trajectory
+        blends the trajectory covariances.
+        """
+        a = np.repeat(self.alpha, self.n_basis)
+        sa, sb = np.sqrt(a), np.sqrt(1.0 - a)
+        return sa[:, None] * self._upper.weight_cov * sa[None, :] + sb[:, None] * self._lower.weight_cov * sb[None, :]
+
+    @property
     def alpha_history(self) -> np.ndarray:
         """Alpha before any observation, then after each, (k + 1, D) (read-only)."""
         return self._require_fitted()
