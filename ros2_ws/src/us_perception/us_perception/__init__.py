@@ -8,6 +8,12 @@ from typing import Any
 # name -> submodule that defines it. Add a line here for each lazily exported name.
 _LAZY: dict[str, str] = {
     "Segmenter": ".segmenter",
+    "confidence_map": ".confidence",
+    "ConfidenceMapper": ".confidence",
+    "confidence_moment": ".confidence_moment",
+    "ConfidenceMoment": ".confidence_moment",
+    "mask_features": ".features",
+    "MaskFeatures": ".features",
 }
 
 
