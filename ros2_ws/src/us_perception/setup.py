@@ -21,5 +21,6 @@ setup(
     license="Apache-2.0",
     entry_points={"console_scripts": [
         "segmentation_node = us_perception.segmentation_node:main",
+        "confidence_node = us_perception.confidence_node:main",
     ]},
 )
