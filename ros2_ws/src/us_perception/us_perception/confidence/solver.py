@@ -31,10 +31,18 @@ class LaplacianSolver:
             raise RuntimeError("cvxopt reordered the confidence-map pattern; value slots would be wrong")
         self._factor = cholmod.symbolic(self._matrix, uplo="L")
 
-    def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        """Refactorise with new lower-triangle values and return x (float64, n_unknowns)."""
+    def factorise(self, values: np.ndarray) -> None:
+        """Numeric Cholesky factorisation of A with new lower-triangle values (CSC slot order)."""
         self._matrix.V = matrix(values)
         cholmod.numeric(self._matrix, self._factor)
-        solution = matrix(rhs)
+
+    def apply_inverse(self, rhs: np.ndarray) -> np.ndarray:
+        """x = A^-1 rhs with the current factor (float64, n_unknowns)."""
+        solution = matrix(np.asarray(rhs, dtype=np.float64))
         cholmod.solve(self._factor, solution)
         return np.asarray(solution).ravel()
+
+    def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """Refactorise with new lower-triangle values and return x = A^-1 rhs."""
+        self.factorise(values)
+        return self.apply_inverse(rhs)
