@@ -59,7 +59,7 @@ def solve_link_pose(client: int, body: int, joints: list[int], link: int, target
                     target_rotation: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                     seeds: list[np.ndarray], rest: np.ndarray, *, position_tol_m: float = 1e-4,
                     rotation_tol_rad: float = 1e-3, max_iterations: int = 300, damping: float = 0.02,
-                    null_gain: float = 0.05) -> IkResult:
+                    null_gain: float = 0.05, stall_iterations: int = 20) -> IkResult:
     """Joint positions that put ``link`` at the target pose: the first seed (in the given order)
     that converges, else the smallest residual over all seeds.
 
@@ -73,6 +73,7 @@ def solve_link_pose(client: int, body: int, joints: list[int], link: int, target
     for seed in seeds:
         q = np.clip(np.asarray(seed, dtype=float), lower, upper)
         result = None
+        best_error, since_best = np.inf, 0
         for _ in range(max_iterations):
             _set_joints(client, body, joints, q)
             pos, rot = link_pose(client, body, link)
@@ -81,6 +82,13 @@ def solve_link_pose(client: int, body: int, joints: list[int], link: int, target
             result = IkResult(q.copy(), pos_err, rot_err, pos_err <= position_tol_m and rot_err <= rotation_tol_rad)
             if result.converged:
                 break
+            error = pos_err + 0.1 * rot_err
+            if error < 0.999 * best_error:
+                best_error, since_best = error, 0
+            else:
+                since_best += 1
+                if since_best >= stall_iterations:  # stuck (joint limit, out of reach): next seed
+                    break
             lin, ang = pb.calculateJacobian(body, link, [0.0, 0.0, 0.0], list(q), zeros, zeros,
                                             physicsClientId=client)
             jac = np.vstack([np.array(lin), np.array(ang)])

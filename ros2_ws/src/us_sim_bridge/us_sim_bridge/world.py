@@ -209,7 +209,7 @@ class SimWorld:
             scenario = generate_scenarios(1, int(seed), self.config.area, prefix=f"seed{int(seed)}_")[0]
         scenario = scenario_from_json(scenario.to_json(), f"scenario '{scenario.name}'", self.config.area)
         phantom = scenario.phantom(self.config.area)
-        q_start = self._start_configuration(scenario, phantom)
+        q_start = self.start_joint_positions(scenario)
 
         c = self._client
         pb.resetSimulation(physicsClientId=c)
@@ -241,7 +241,13 @@ class SimWorld:
         self._steps = 0
         return scenario
 
-    def _start_configuration(self, scenario: Scenario, phantom: Phantom) -> np.ndarray:
+    def start_joint_positions(self, scenario: Scenario) -> np.ndarray:
+        """The arm configuration (rad, 7) of the scenario's start pose, pressed in by the start force.
+
+        Raises ValueError when the robot cannot reach it (this is how `reset` refuses it; tools can
+        use it to keep only reachable scenarios).
+        """
+        phantom = scenario.phantom(self.config.area)
         start = scenario.probe_start
         indentation = indentation_for_force(self.config.start_force_n, self.config.contact)
         target = phantom.probe_pose_world(start.polar_rad, start.azimuth_rad, start.roll_rad, indentation)
@@ -417,6 +423,12 @@ class SimWorld:
     def _joint_states(self) -> list:
         self._require()
         return pb.getJointStates(self._robot.body, self._robot.arm, physicsClientId=self._client)
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Arm joint positions (rad), velocities (rad/s) and motor torques (N m), each (7,)."""
+        states = self._joint_states()
+        return (np.array([s[0] for s in states]), np.array([s[1] for s in states]),
+                np.array([s[3] for s in states]))
 
     def joint_positions(self) -> np.ndarray:
         """Arm joint positions (7,) in rad."""
