@@ -359,3 +359,14 @@ def test_clock_going_back_re_activates_at_the_current_pose(make_plant):
     start = plant.pose.position.copy()
     plant.run(1.0)
     assert np.linalg.norm(plant.pose.position - start) < 1e-5  # holds the new pose, not the old one
+
+
+def test_joint_jump_re_activates_at_the_new_pose(make_plant):
+    """A simulator reset that keeps the clock running teleports the arm: hold the new pose."""
+    plant = make_plant(AdmittanceParams(mode="hold"), surface_offset_m=0.0)
+    settle(plant, 1.0)
+    plant.q = plant.q + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.3])  # probe turned by 0.3 rad at once
+    rotation = plant.pose.rotation.copy()
+    out = plant.run(1.0)
+    assert "jumped" in out.note and out.state is State.ACTIVE
+    assert np.linalg.norm(plant.pose.rotation - rotation) < 1e-4  # not turned back to the old pose

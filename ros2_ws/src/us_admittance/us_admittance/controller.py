@@ -4,7 +4,8 @@ One `step` (period ``dt = 1 / control_rate_hz`` of the caller's clock, sim time 
 
 1. watchdogs: joint states and wrench (and the target, in tracking) must be fresh, else zero
    velocity (state ``stopped``; on recovery the controller re-activates, holding the pose); a clock
-   that goes back (a simulator reset) also stops and re-activates;
+   that goes back or joint states that jump farther than the arm can move (a simulator reset)
+   also re-activate;
 2. latched fault: retract (force fault) or stay still until `reset`;
 3. FK + Jacobian (Pinocchio); the F/T reading becomes the external wrench on the probe (tool
    weight and tare removed, `wrench_filter`), filtered; an external force magnitude above the
@@ -37,6 +38,10 @@ from .supervisor import (Fault, FaultLatch, Retraction, TwistLimiter, Watchdog, 
 from .wrench_filter import WrenchProcessor, check_tare, contact_force, deadband, validate_wrench_sample
 
 WORLD_FRAMES = ("world", BASE_FRAME)  # the same frame under its two names
+# a joint sample farther from the last one than the URDF speed limit allows (times this factor,
+# plus this slack) means the arm was moved by something else (a simulator reset, a teleport)
+JUMP_SPEED_FACTOR = 1.5
+JUMP_SLACK_RAD = 0.02
 
 
 class State(str, enum.Enum):
@@ -84,6 +89,7 @@ class AdmittanceController:
 
     def __init__(self, params: AdmittanceParams, kinematics: PandaProbeKinematics) -> None:
         self.kinematics = kinematics
+        self._joint_speed_limits = kinematics.velocity_limits
         self.params = params
         p = params
         self.dt = p.dt
@@ -145,6 +151,12 @@ class AdmittanceController:
         q = positions[[index[n] for n in self.kinematics.joint_names]]
         if not np.all(np.isfinite(q)):
             return self._reject_joint_state(f"joint positions are not finite: {q.tolist()}")
+        last = self.joint_watchdog.last_time
+        if self._q is not None and last is not None:
+            reach = JUMP_SLACK_RAD + JUMP_SPEED_FACTOR * self._joint_speed_limits * abs(now - last)
+            if np.any(np.abs(q - self._q) > reach):  # faster than the arm can move: it was moved
+                self._needs_activation = True  # (e.g. a simulator reset): hold the new pose
+                self.note = "joint states jumped: re-activating at the new pose"
         self._q = q
         self.joint_watchdog.feed(now)
         return None
