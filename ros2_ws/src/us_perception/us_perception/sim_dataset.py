@@ -46,7 +46,7 @@ class SimDataSpec:
     the width) at one edge.
     """
 
-    scenario_count: int = 160
+    scenario_count: int = 200
     poses_per_scenario: int = 16
     seed: int = 1000
     scenario_file: Path | None = None

@@ -32,10 +32,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import torch
-from monai.losses import DiceCELoss
-from tqdm import tqdm
+# On a shared machine OpenMP's default busy-waiting makes 2 torch threads several times slower than
+# 1 (measured here: ~3 s vs 0.2 s per training step); passive waiting must be chosen before torch
+# loads the OpenMP runtime, i.e. before `import torch`. An explicit setting in the environment wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from monai.losses import DiceCELoss  # noqa: E402
+from tqdm import tqdm  # noqa: E402
 
 from .busi_dataset import LabelledImage, load_busi_folder
 from .segmenter import Segmenter, remove_small_components
@@ -268,7 +273,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_argument_group("data (default: render a simulated set)")
     src.add_argument("--data", type=Path, help="train on this folder of BUSI-layout PNG pairs instead")
     src.add_argument("--scenarios", type=Path, help="simulated: scenario file to render (default: draw them)")
-    src.add_argument("--scenario-count", type=int, default=160, help="simulated: scenarios to draw (default 160)")
+    src.add_argument("--scenario-count", type=int, default=200, help="simulated: scenarios to draw (default 200)")
     src.add_argument("--poses-per-scenario", type=int, default=16,
                      help="simulated: probe poses rendered per scenario (default 16)")
     src.add_argument("--data-seed", type=int, default=1000, help="simulated: seed of scenarios and poses (default 1000)")
