@@ -1,21 +1,25 @@
 """Confidence maps for a stream of frames: the fast mode.
 
-Why a direct solve every frame (measured; bench/bench_confidence.py prints the figures):
-with the default beta = 90 the map reacts to pixel-level noise (1 % additive noise on a still
-probe moves it by ~0.08), so the system matrix changes everywhere between frames. A previous
-frame's Cholesky factor is then a useless preconditioner (PCG from the previous solution does not
-reach 1e-2 in 15 iterations), and block-line, strip and AMG preconditioners need 60-300 CG
-iterations for 1e-3. Only a factorisation of the current matrix meets the 1e-3 target, so the
-fast mode keeps everything that does not depend on the pixel values and redoes only the numeric
-factorisation:
+Why a direct solve every frame (measured; bench/bench_confidence.py prints the figures): with the
+default beta = 90 the map reacts to pixel-level noise (1 % additive noise on a still probe moves
+it by ~0.08, a 1 px probe step by ~0.13-0.2), so the system matrix changes everywhere between
+frames. A previous frame's Cholesky factor is then a useless preconditioner (PCG warm-started from
+the previous map stays at ~0.2 max error after 10 iterations), and vertical-line / strip
+block-Jacobi and AMG (Ruge-Stuben, smoothed aggregation) preconditioned CG need 60 to 300
+iterations for 1e-3. Only a factorisation of the current matrix meets the 1e-3 target, so the fast
+mode keeps everything that does not depend on the pixel values and redoes only the numeric
+factorisation and the solve:
 
-- the lattice pattern and value slots (index arrays) and the CHOLMOD symbolic analysis are built
-  once per image shape and reused;
+- the lattice pattern, its value slots (index arrays) and the CHOLMOD symbolic analysis are built
+  once per image shape and reused (saves the ~45 ms analysis of every stateless call);
 - the matrix values are written in place into the existing sparse matrix;
 - a frame identical to the previous one returns the previous map without solving.
 
-`downsample` > 1 trades accuracy for speed (the map of the block-averaged image, bilinearly
-upsampled): it is a different map, off the exact one by far more than 1e-3 on speckled images.
+At 256 x 256 on an idle 2-core machine that is ~75 ms numeric factorisation + ~10 ms solve +
+~7 ms weights and assembly per frame (about 11 frames/s, ~10x MONAI); 128 x 128 runs at ~30
+frames/s. `downsample` > 1 trades accuracy for speed (the map of the block-averaged image,
+bilinearly upsampled): it is a different map, off the exact one by ~0.25 (max) / ~0.03 (mean)
+at downsample 2 on speckled images, so it does not meet the 1e-3 target.
 """
 
 from __future__ import annotations
