@@ -139,3 +139,20 @@ def test_downsampled_mapper_gives_a_full_size_map_close_in_the_mean(frames: list
         ConfidenceMapper(downsample=0)
     with pytest.raises(ValueError):
         ConfidenceMapper(downsample=50)(frames[0])
+
+
+def test_mapper_matches_exact_on_simulator_frames_of_a_moving_probe() -> None:
+    scenario_mod = pytest.importorskip("us_sim_bridge.scenario")
+    renderer = pytest.importorskip("us_sim_bridge.ultrasound_renderer")
+    phantom = scenario_mod.generate_scenarios(1, seed=4242)[0].phantom()
+    polar, azimuth = phantom.centred_probe_angles()
+    mapper = ConfidenceMapper()
+    previous = None
+    for k in range(3):
+        pose = phantom.probe_pose(polar + 0.004 * k, azimuth, 0.4, 0.003)
+        image, _ = renderer.render(phantom, pose, np.random.default_rng(k), tissue_seed=77)
+        conf = mapper(image)
+        assert np.abs(conf - confidence_map(image)).max() <= 1e-3
+        if previous is not None:  # the stream really changes the map: warm starts would not be enough
+            assert np.abs(conf - previous).max() > 1e-2
+        previous = conf
