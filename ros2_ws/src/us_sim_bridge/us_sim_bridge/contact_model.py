@@ -82,11 +82,6 @@ class FaceContact:
         return self.indentation_m > 0.0
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two 3-vectors (np.cross is slow on tiny arrays)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
 def face_sphere_contact(face_center: np.ndarray, face_rotation: np.ndarray, half_width_m: float,
                         half_thickness_m: float, sphere_radius_m: float) -> FaceContact:
     """Contact of the probe face (pose in the phantom frame) with the hemisphere at the origin.

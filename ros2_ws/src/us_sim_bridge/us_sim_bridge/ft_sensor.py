@@ -20,12 +20,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from .vec3 import cross3
+
 
 def shift_wrench(force: np.ndarray, moment: np.ndarray, from_point: np.ndarray, to_point: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
     """The same wrench with its moment taken about another point (all in one frame)."""
     force = np.asarray(force, dtype=float)
-    return force, np.asarray(moment, dtype=float) + np.cross(np.asarray(from_point) - np.asarray(to_point), force)
+    return force, np.asarray(moment, dtype=float) + cross3(np.asarray(from_point) - np.asarray(to_point), force)
 
 
 def reaction_to_probe_wrench(reaction: np.ndarray, com_rotation_world: np.ndarray, com_position_world: np.ndarray,
@@ -55,4 +57,4 @@ def tool_gravity_reading(mass_kg: float, com_in_probe_m: np.ndarray, probe_rotat
     weight_probe = r_p.T @ (mass_kg * np.asarray(gravity_world, dtype=float))
     com = np.asarray(com_in_probe_m, dtype=float)
     # the robot balances the weight: force -W, moment about the probe origin -(com x W)
-    return np.concatenate([-weight_probe, -np.cross(com, weight_probe)])
+    return np.concatenate([-weight_probe, -cross3(com, weight_probe)])

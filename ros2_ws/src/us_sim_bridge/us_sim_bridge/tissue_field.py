@@ -66,7 +66,7 @@ class TissueField:
         for axis, prime in ((0, _P1), (1, _P2), (2, _P3)):
             col = ((origin[axis] + lateral_m * lateral_axis[axis]) / self.voxel_m + _OFFSET).astype(np.float32)
             row = (depth_m * depth_axis[axis] / self.voxel_m).astype(np.float32)
-            index = (row[:, None] + col[None, :]).astype(np.uint32)  # floor: all values are positive
+            index = (row[:, None] + col[None, :]).astype(np.int32).view(np.uint32)  # floor: values are > 0
             index *= prime
             if h is None:
                 h = index
@@ -98,10 +98,13 @@ class TissueField:
         d_lat = lateral_m[1] - lateral_m[0] if n_cols > 1 else 0.0
         dep = depth_m[0] + (np.arange(rows_c) * step + shift) * d_dep
         lat = lateral_m[0] + (np.arange(cols_c) * step + shift) * d_lat
-        coarse = np.zeros((rows_c, cols_c), dtype=np.float32)
-        for k, phase, amp in zip(self._k, self._phase, self._amp):
-            col = phase + k @ origin + lat * (k @ lateral_axis)
-            row = dep * (k @ depth_axis)
-            coarse += (amp * np.cos(row[:, None] + col[None, :])).astype(np.float32)
+        # cos(b_r + a_c) = cos b cos a - sin b sin a: outer products of row and column vectors
+        phase = self._phase + self._k @ origin  # (waves,)
+        col = (phase[:, None] + (self._k @ lateral_axis)[:, None] * lat[None, :])  # (waves, cols)
+        row = (self._k @ depth_axis)[:, None] * dep[None, :]  # (waves, rows)
+        amp = self._amp[:, None]
+        rows_cs = np.concatenate([np.cos(row), -np.sin(row)]).astype(np.float32)  # (2 waves, rows)
+        cols_cs = np.concatenate([amp * np.cos(col), amp * np.sin(col)]).astype(np.float32)
+        coarse = np.einsum("kr,kc->rc", rows_cs, cols_cs)
         full = cv2.resize(coarse, (cols_c * step, rows_c * step), interpolation=cv2.INTER_LINEAR)
         return full[:n_rows, :n_cols]

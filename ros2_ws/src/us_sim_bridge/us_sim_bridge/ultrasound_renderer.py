@@ -140,6 +140,11 @@ class UltrasoundRenderer:
         alpha = params.frequency_mhz * 100.0 * _NP_PER_DB  # Np/m per dB/cm
         self._alpha_tissue = params.attenuation_db_cm_mhz * alpha
         self._alpha_fluid = params.fluid_attenuation_db_cm_mhz * alpha
+        # display: grey = 255 / DR * (20 log10(a) + gain - reference + DR) = k ln(a) + b, >= 0 from the floor
+        self._grey_per_neper = 255.0 / params.dynamic_range_db * 20.0 / np.log(10.0)
+        self._grey_offset = 255.0 / params.dynamic_range_db * (params.gain_db - params.reference_db
+                                                              + params.dynamic_range_db)
+        self._floor_amplitude = np.float32(np.exp(-self._grey_offset / self._grey_per_neper))
         tgc = 2.0 * self._alpha_tissue * (params.tgc_fraction - 1.0)
         self._depth_exponent = (tgc * self._z).astype(np.float32)[:, None]
         # an interface deposit of amplitude a gives an envelope peak of a * (kernel peak) * scale
@@ -211,8 +216,7 @@ class UltrasoundRenderer:
         cpl = coupling.astype(np.float32)[None, :]
         envelope += self._ringdown * (np.float32(1.0) - cpl)
         if rng is not None and p.noise_amplitude > 0:
-            r0 = int(rng.integers(0, plane.height_px))
-            c0 = int(rng.integers(0, plane.width_px))
+            r0, c0 = (int(v) for v in rng.integers(0, (plane.height_px, plane.width_px)))
             noise = self._noise_bank[r0:r0 + plane.height_px, c0:c0 + plane.width_px]
             envelope += np.float32(p.noise_amplitude) * noise
         image = self._compress(envelope)
@@ -261,30 +265,27 @@ class UltrasoundRenderer:
         dz = self.plane.row_spacing_m
         wall = p.wall_reflectivity * geo.wall_cos**2 * self._deposit_scale
         bottom = p.bottom_reflectivity * geo.bottom_cos**2 * self._deposit_scale
+        rows, weights, columns = [], [], []
         for depth, amplitude, valid in ((geo.s_in, wall, geo.hit & (geo.s_in > 0)),
                                         (geo.s_out, wall, geo.hit & (geo.s_out < geo.bottom)),
                                         (geo.bottom, bottom, geo.bottom > 0)):
             row = depth / dz - 0.5
             valid = valid & (row >= 0) & (row < self.plane.height_px - 1)
-            if not np.any(valid):
-                continue
             r, a, c = row[valid], amplitude[valid], cols[valid]
-            r0 = np.floor(r).astype(int)
+            r0 = np.floor(r).astype(np.intp)
             frac = r - r0
-            real[r0, c] += (a * (1.0 - frac)).astype(np.float32)
-            real[r0 + 1, c] += (a * frac).astype(np.float32)
+            rows += [r0, r0 + 1]
+            weights += [a * (1.0 - frac), a * frac]
+            columns += [c, c]
+        np.add.at(real, (np.concatenate(rows), np.concatenate(columns)),
+                  np.concatenate(weights).astype(np.float32))
 
     def _compress(self, envelope: np.ndarray) -> np.ndarray:
         """Log compression: ``reference_db - dynamic_range_db`` .. ``reference_db`` -> 0 .. 255."""
-        p = self.params
-        np.maximum(envelope, np.float32(1e-6), out=envelope)
-        db = cv2.log(envelope)  # natural log
-        scale = 255.0 / p.dynamic_range_db
-        offset = (p.gain_db - p.reference_db + p.dynamic_range_db) * scale
-        db *= np.float32(20.0 / np.log(10.0) * scale)
-        db += np.float32(offset)
-        np.clip(db, 0.0, 255.0, out=db)
-        return db.astype(np.uint8)
+        # grey = scale * ln(envelope) + offset, clamped: envelopes below the floor map to 0
+        np.maximum(envelope, self._floor_amplitude, out=envelope)
+        db = cv2.log(envelope)
+        return cv2.convertScaleAbs(db, alpha=self._grey_per_neper, beta=self._grey_offset)
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet as pb
 
-from .contact_model import ContactParams, _cross, contact_force, face_sphere_contact, indentation_for_force
+from .contact_model import ContactParams, contact_force, face_sphere_contact, indentation_for_force
 from .ft_sensor import reaction_to_probe_wrench
 from .ik import IkResult, link_pose, solve_link_pose
 from .image_plane import ImagePlane
@@ -48,6 +48,7 @@ from .robot_model import (ARM_JOINT_NAMES, DEFAULT_PROBE, FT_SENSOR_JOINT, FT_SE
                           ProbeGeometry, panda_probe_urdf_path)
 from .scenario import OperationArea, Scenario, generate_scenarios, scenario_from_json, scenario_seed
 from .ultrasound_renderer import RenderParams, RenderResult, UltrasoundRenderer
+from .vec3 import cross3
 
 # Franka Emika Panda joint acceleration limits (rad/s^2), from the robot's datasheet
 FRANKA_JOINT_ACCELERATION_LIMITS: tuple[float, ...] = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)
@@ -344,7 +345,7 @@ class SimWorld:
         if not contact.in_contact:
             self._contact = ContactState(contact.indentation_m, 0.0, np.zeros(3), point_world)
             return
-        point_velocity = velocity + _cross(angular_velocity, point_world - position)
+        point_velocity = velocity + cross3(angular_velocity, point_world - position)
         force = r_ph @ contact_force(contact, point_velocity @ r_ph, self.config.contact)
         normal_world = r_ph @ contact.normal
         self._contact = ContactState(contact.indentation_m, float(force @ normal_world), force, point_world)
