@@ -28,6 +28,7 @@ def reference_images(frames: list[np.ndarray]) -> list[np.ndarray]:
         frames[2].astype(np.float32) / 255.0,  # float image
         np.full((12, 9), 77, dtype=np.uint8),  # constant image: all differences zero
         rng.random((3, 5)),  # a single row of unknowns
+        rng.random((5, 1)),  # a single column: vertical edges only
     ]
 
 
