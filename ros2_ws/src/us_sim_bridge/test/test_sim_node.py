@@ -28,6 +28,7 @@ from std_msgs.msg import Float32MultiArray, Float64MultiArray, String  # noqa: E
 from std_srvs.srv import Trigger  # noqa: E402
 
 from us_sim_bridge.image_plane import ImagePlane  # noqa: E402
+from us_sim_bridge.robot_model import DEFAULT_PROBE  # noqa: E402
 from us_sim_bridge.scenario import generate_scenarios, save_scenarios  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -49,8 +50,10 @@ class Client:
         self.joint_log: list[JointState] = []
         n = self.node
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        n.create_subscription(Clock, "/clock", self._keep("clock"), QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        n.create_subscription(Clock, "/clock", self._keep("clock"), best_effort)
         n.create_subscription(JointState, "/joint_states", self._on_joints, reliable)
         n.create_subscription(WrenchStamped, "/ft/wrench", self._keep("wrench"), qos_profile_sensor_data)
         n.create_subscription(PoseStamped, "/probe/pose", self._keep("pose"), reliable)
@@ -162,17 +165,18 @@ def test_publishes_every_topic(sim):
     plane = ImagePlane()
     for key in ("image", "mask"):
         img = client.get(key)
-        assert (img.height, img.width, img.encoding, img.step) == (plane.height_px, plane.width_px, "mono8", plane.width_px)
+        assert (img.height, img.width, img.encoding) == (plane.height_px, plane.width_px, "mono8")
+        assert img.step == plane.width_px
         assert img.header.frame_id == "probe" and len(img.data) == plane.height_px * plane.width_px
     assert set(np.unique(np.frombuffer(bytes(client.get("mask").data), np.uint8))) <= {0, 255}
     assert client.get("seroma").header.frame_id == "probe"
     np.testing.assert_allclose(client.get("info").data, [plane.row_spacing_m, plane.col_spacing_m], rtol=1e-6)
     assert json.loads(client.get("scenario").data)["name"] == "seed1_001"
-    # in contact at the start: the probe pushes (reading minus ~6.4 N tool weight along the beam > 0)
+    # in contact at the start: the reading minus the tool weight is the 2 N push along the beam
     f = client.get("wrench").wrench.force
     q = client.get("pose").pose.orientation
     rot = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
-    weight = rot.T @ np.array([0.0, 0.0, 0.651 * 9.81])  # what holding the tool reads
+    weight = rot.T @ np.array([0.0, 0.0, DEFAULT_PROBE.tool_mass_kg * 9.81])  # what holding the tool reads
     assert f.z - weight[2] == pytest.approx(2.0, abs=0.2)
     assert proc.poll() is None
 

@@ -254,7 +254,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path, help="output folder (BUSI layout: name.png + name_mask.png)")
     parser.add_argument("--per-scenario", type=int, default=d.per_scenario,
                         help=f"frames per scenario, the first at the start pose (default {d.per_scenario})")
-    parser.add_argument("--seed", type=int, default=d.seed, help="extra seed for the pose and augmentation draws (default 0)")
+    parser.add_argument("--seed", type=int, default=d.seed,
+                        help="extra seed for the pose and augmentation draws (default 0)")
     parser.add_argument("--partial-contact", type=float, default=d.partial_contact,
                         help=f"share of frames with a tilted probe or a gel gap (default {d.partial_contact})")
     parser.add_argument("--gain-jitter-db", type=float, default=d.gain_jitter_db,

@@ -115,7 +115,8 @@ class SimNode(Node):
 
         self._log_reset(*self._reset_world())
         self.get_logger().info(
-            f"physics {self.params['physics_rate_hz']:g} Hz, state {1e9 / (self._step_ns * self.params.steps_per_state):g} Hz, "
+            f"physics {self.params['physics_rate_hz']:g} Hz, "
+            f"state {1e9 / (self._step_ns * self.params.steps_per_state):g} Hz, "
             f"images {self.params['image_rate_hz']:g} Hz, real-time factor {self._rtf:g} (0 = as fast as possible)")
 
     # ------------------------------------------------------------------ messages

@@ -130,7 +130,8 @@ def _scalar(spec: ParamSpec, value: Any, kind: type) -> Any:
     if not math.isfinite(number):
         raise ParameterError(f"parameter '{spec.name}': must be finite, got {value!r}")
     if spec.low is not None and not spec.low <= number <= spec.high:
-        raise ParameterError(f"parameter '{spec.name}': {number} is outside [{spec.low}, {spec.high}] {spec.unit}".rstrip())
+        raise ParameterError(
+            f"parameter '{spec.name}': {number} is outside [{spec.low}, {spec.high}] {spec.unit}".rstrip())
     return number
 
 

@@ -256,7 +256,8 @@ class SimWorld:
         if not result.converged:
             raise ValueError(
                 f"scenario '{scenario.name}': the probe start is outside the robot's workspace "
-                f"(IK residual {result.position_error_m * 1e3:.1f} mm, {math.degrees(result.rotation_error_rad):.1f} deg)"
+                f"(IK residual {result.position_error_m * 1e3:.1f} mm, "
+                f"{math.degrees(result.rotation_error_rad):.1f} deg)"
             )
         return result.q
 
