@@ -12,13 +12,12 @@
       urdf_path: ""                   # "": us_sim_bridge.robot_model.panda_probe_urdf_path()
     admittance:                       # M a + D v + K (x - x_ref) = W_ext - W_set, probe frame
       selected_axes: [true, true, true, true, true, true]
-      mass: [2.0, 2.0, 0.5, 0.05, 0.05, 0.05]             # kg | kg m^2
+      mass: [2.0, 2.0, 0.5, 0.01, 0.01, 0.01]             # kg | kg m^2
       damping_ratio: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]       # axes with K > 0: D = 2 zeta sqrt(M K)
-      damping: [100.0, 100.0, 300.0, 1.0, 1.0, 1.0]       # axes with K = 0 (free, force-regulated)
+      damping: [100.0, 100.0, 300.0, 0.05, 0.05, 0.3]     # axes with K = 0 (free, force-regulated)
       stiffness: [1000.0, 1000.0, 0.0, 30.0, 30.0, 30.0]  # tracking and hold; z must be 0
     hand_guiding:
-      stiffness: [0.0, 0.0, 0.0, 30.0, 30.0, 0.0]         # x, y, rz free; rx, ry held; z must be 0
-      align_to_contact_normal: false
+      stiffness: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]           # all free: the contact torque keeps the probe normal
     force:
       desired_n: 5.0                  # F_d (dynamic, ramped)
       ramp_rate_n_per_s: 5.0
@@ -28,7 +27,7 @@
     wrench:
       filter_time_constant_s: 0.01
       deadband_force_n: 0.2           # x, y only
-      deadband_torque_nm: 0.02
+      deadband_torque_nm: 0.005
       tare_on_activation: true
       tare_samples: 25
       tare_max_force_n: 1.0

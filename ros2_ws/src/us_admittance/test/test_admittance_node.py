@@ -38,7 +38,6 @@ NON_DEFAULT = {
     "admittance.damping": [90.0, 95.0, 250.0, 0.9, 0.8, 0.7],
     "admittance.stiffness": [900.0, 800.0, 0.0, 25.0, 26.0, 27.0],
     "hand_guiding.stiffness": [0.0, 10.0, 0.0, 20.0, 21.0, 1.0],
-    "hand_guiding.align_to_contact_normal": True,
     "force.desired_n": 4.0, "force.ramp_rate_n_per_s": 3.0, "force.hard_limit_n": 18.0,
     "force.contact_lost_n": 0.4, "force.approach_speed_mps": 0.004,
     "wrench.filter_time_constant_s": 0.02, "wrench.deadband_force_n": 0.15, "wrench.deadband_torque_nm": 0.01,

@@ -317,18 +317,6 @@ def test_unselected_axes_do_not_move(make_plant):
     assert abs(moved[0]) < 1e-4 and abs(moved[1]) > 0.01
 
 
-def test_hand_guiding_aligns_the_beam_with_the_contact_normal(make_plant, q_down):
-    tilted = q_down + np.array([0, 0, 0, 0, 0, 0.15, 0])
-    aligned = make_plant(HG.with_values(align_to_contact_normal=True), q0=tilted, surface_offset_m=0.0)
-    kept = make_plant(HG, q0=tilted, surface_offset_m=0.0)
-    tilt0 = np.arccos(-aligned.pose.probe_axis[2])
-    aligned.run(3.0)
-    kept.run(3.0)
-    assert tilt0 > 0.1
-    assert np.arccos(-aligned.pose.probe_axis[2]) < 0.01
-    assert np.arccos(-kept.pose.probe_axis[2]) == pytest.approx(tilt0, abs=0.01)
-
-
 def test_desired_force_change_ramps_and_is_validated(make_plant):
     plant = make_plant(HG, surface_offset_m=0.0)
     settle(plant, 2.0)

@@ -96,20 +96,30 @@ def test_steady_contact_force_on_the_phantom(world, kin, mode):
     assert abs(steady.mean() - 5.0) < 0.1
 
 
-def test_hand_guiding_moves_under_the_hand_and_stops_when_released(world, kin):
+def angle_to_surface_normal(world) -> float:
+    """Angle (rad) between the beam and the inward normal of the hemisphere under the probe."""
+    pose = world.probe_pose_world()
+    inward = world.phantom.base_center_world - pose.position
+    return float(np.arccos(np.clip(pose.rotation[:, 2] @ inward / np.linalg.norm(inward), -1.0, 1.0)))
+
+
+@pytest.mark.parametrize("axis", [0, 1])  # along the array (x), along the elevation (y)
+def test_hand_guiding_moves_under_the_hand_and_stops_when_released(world, kin, axis):
     loop = Loop(world, kin, AdmittanceParams(mode="hand_guiding"))
     loop.run(1.0)
     pose = world.probe_pose_world()
-    world.apply_hand_wrench(3.0 * pose.rotation[:, 0])  # 3 N along the array, in the surface plane
+    world.apply_hand_wrench(3.0 * pose.rotation[:, axis])  # 3 N in the surface plane
     pushed = loop.run(1.0)
     moved = np.linalg.norm(pushed["position"][-1] - pose.position)
-    assert moved > 0.01
-    assert np.all(np.abs(pushed["force"][50:] - 5.0) < 1.5)  # force still regulated while sliding
+    assert moved > 0.02  # about 25 degrees around the 76 mm hemisphere...
+    assert angle_to_surface_normal(world) < np.radians(5.0)  # ...and still about normal to its surface
+    assert np.all(np.abs(pushed["force"][50:] - 5.0) < 1.0)  # force still regulated while sliding
     world.apply_hand_wrench(np.zeros(3))
     released = loop.run(0.6)
     v = speed(released["position"], loop.params.dt)
     assert np.all(v[int(0.3 / loop.params.dt):] < 1e-3)  # stopped within 0.3 s of the release
     assert np.all(np.abs(released["force"][-50:] - 5.0) < 0.5)
+    assert angle_to_surface_normal(world) < np.radians(1.5)  # rolled back onto the normal
 
 
 def test_tracking_reaches_a_target_on_the_surface(world, kin):
@@ -169,13 +179,18 @@ def test_lost_wrench_stops_motion_within_the_watchdog_time(world, kin):
 
 
 def test_nan_wrench_gives_no_motion(world, kin):
+    """NaN from rest: a hand push that would move the probe moves nothing. NaN while sliding: stop."""
     loop = Loop(world, kin, AdmittanceParams(mode="hand_guiding"))
     loop.run(1.0)
-    world.apply_hand_wrench(3.0 * world.probe_pose_world().rotation[:, 0])
-    loop.run(0.5)
     nan = np.full(6, np.nan)
-    bad = loop.run(0.5, reading=nan)
-    assert all(np.all(o.qdot == 0.0) for o in bad["out"])  # from the first NaN sample on
-    assert np.linalg.norm(bad["position"][-1] - bad["position"][0]) < 0.001
-    assert loop.controller.rejected["wrench"] == len(bad["out"])
+    world.apply_hand_wrench(3.0 * world.probe_pose_world().rotation[:, 0])
+    still = loop.run(0.5, reading=nan)
+    assert all(np.all(o.qdot == 0.0) for o in still["out"])
+    assert np.linalg.norm(still["position"][-1] - still["position"][0]) < 5e-5
+    assert loop.controller.rejected["wrench"] == len(still["out"])
+    loop.run(0.5)  # valid again: sliding under the hand
+    moving = loop.run(0.5, reading=nan)
+    assert all(np.all(o.qdot == 0.0) for o in moving["out"])  # from the first NaN sample on
+    v = speed(moving["position"], loop.params.dt)
+    assert v[0] > 0.01 and np.all(v[25:] < 1e-4)  # braked to a stop within 0.1 s
     world.apply_hand_wrench(np.zeros(3))

@@ -32,7 +32,7 @@ from .admittance_law import AdmittanceLaw, damping_from_ratio
 from .diff_ik import DifferentialIk
 from .kinematics import BASE_FRAME, KinematicState, PandaProbeKinematics, Pose, displace, pose_error, \
     quaternion_to_matrix
-from .modes import ForceSetpoint, Mode, normal_alignment_error
+from .modes import ForceSetpoint, Mode
 from .params import PROBE_AXIS, AdmittanceParams
 from .supervisor import (Fault, FaultLatch, Retraction, TwistLimiter, Watchdog, Workspace, clamp_joint_step)
 from .wrench_filter import WrenchProcessor, check_tare, contact_force, deadband, validate_wrench_sample
@@ -346,8 +346,6 @@ class AdmittanceController:
         if self.mode is not Mode.TRACKING:
             self._reference = displace(pose, error)
         in_contact = contact_force(filtered) >= p.contact_lost_n
-        if self.mode is Mode.HAND_GUIDING and p.align_to_contact_normal and in_contact:
-            error[3:5] = normal_alignment_error(filtered)[:2] * stiff[3:5]
 
         setpoint = self.force_setpoint.step(self.desired_force_n, self.dt)
         wrench_set = np.zeros(6)

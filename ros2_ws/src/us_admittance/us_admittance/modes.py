@@ -6,9 +6,9 @@ while in contact; they differ in the other five axes and in what they do out of 
 ==============  ======================================  ====================================
 mode            in contact                              contact lost (force < contact_lost)
 ==============  ======================================  ====================================
-hand_guiding    x, y free under the hand (stiffness 0);  same; z speed into tissue capped at
-                rx, ry held (orientation on entry, or    the approach speed
-                the contact normal); rz as configured
+hand_guiding    x, y free under the hand; rx, ry free     same; z speed into tissue capped at
+                with low damping, so the contact torque  the approach speed
+                rolls the probe normal to the surface
 tracking        stiffness towards /scan/target_pose;     x, y and rotations stop; z
                 its probe-axis component is replaced     approaches at <= the approach speed
                 by force regulation
@@ -19,7 +19,6 @@ hold            stiffness towards the pose on entry      everything stops (hold 
 from __future__ import annotations
 
 import enum
-import math
 
 import numpy as np
 
@@ -58,23 +57,3 @@ class ForceSetpoint:
         step = self.rate * dt
         self.value += float(np.clip(target - self.value, -step, step))
         return self.value
-
-
-def normal_alignment_error(force_probe: np.ndarray) -> np.ndarray:
-    """Rotation error [rx, ry, 0] (rad, probe frame) of the beam from the contact normal.
-
-    The contact force on the probe points out of the tissue, so the beam should point along
-    ``-force``. The result is the `kinematics.pose_error` rotation part of the current pose w.r.t.
-    a reference whose z axis is ``-force``: a rotational spring on it turns the beam onto the normal.
-    """
-    f = np.asarray(force_probe[:3], dtype=float)
-    norm = float(np.linalg.norm(f))
-    if norm == 0.0:
-        return np.zeros(3)
-    d = -f / norm  # desired beam direction, probe coordinates
-    axis = np.array([-d[1], d[0], 0.0])  # z x d
-    sin_angle = float(np.linalg.norm(axis))
-    if sin_angle < 1e-12:
-        return np.zeros(3)
-    angle = math.atan2(sin_angle, float(d[2]))
-    return -axis / sin_angle * angle

@@ -98,12 +98,12 @@ class AdmittanceParams:
     selected_axes: tuple[bool, ...] = _p((True,) * 6, "admittance.selected_axes",
                                          "Probe-frame axes [x y z rx ry rz] that move; unselected ones "
                                          "get zero velocity.", length=6)
-    mass: tuple[float, ...] = _p((2.0, 2.0, 0.5, 0.05, 0.05, 0.05), "admittance.mass",
+    mass: tuple[float, ...] = _p((2.0, 2.0, 0.5, 0.01, 0.01, 0.01), "admittance.mass",
                                  "Virtual mass / inertia per probe axis.", "kg | kg m^2", 1e-3, 100.0, 6)
     damping_ratio: tuple[float, ...] = _p((1.0,) * 6, "admittance.damping_ratio",
                                           "Damping ratio of the axes with stiffness > 0: "
                                           "D = 2 zeta sqrt(M K).", "", 0.1, 5.0, 6)
-    free_damping: tuple[float, ...] = _p((100.0, 100.0, 300.0, 1.0, 1.0, 1.0), "admittance.damping",
+    free_damping: tuple[float, ...] = _p((100.0, 100.0, 300.0, 0.05, 0.05, 0.3), "admittance.damping",
                                          "Damping of the axes with zero stiffness in the current mode "
                                          "(free and force-regulated axes).", "N s/m | N m s/rad",
                                          0.01, 1e4, 6)
@@ -111,13 +111,11 @@ class AdmittanceParams:
                                       "Stiffness towards the reference pose in tracking and hold; "
                                       "element 2 (probe z) must be 0: that axis is force-regulated.",
                                       "N/m | N m/rad", 0.0, 1e5, 6)
-    hand_guiding_stiffness: tuple[float, ...] = _p((0.0, 0.0, 0.0, 30.0, 30.0, 0.0), "hand_guiding.stiffness",
-                                                   "Stiffness in hand_guiding (0 = free under the hand); "
-                                                   "element 2 must be 0.", "N/m | N m/rad", 0.0, 1e5, 6)
-    align_to_contact_normal: bool = _p(False, "hand_guiding.align_to_contact_normal",
-                                       "In hand_guiding, turn the probe axis towards the measured "
-                                       "contact-force direction (the surface normal) instead of "
-                                       "keeping the orientation it had on entry.")
+    hand_guiding_stiffness: tuple[float, ...] = _p((0.0,) * 6, "hand_guiding.stiffness",
+                                                   "Stiffness in hand_guiding (0 = free under the hand and the "
+                                                   "contact; free rx, ry let the contact torque keep the probe "
+                                                   "normal to the surface); element 2 must be 0.",
+                                                   "N/m | N m/rad", 0.0, 1e5, 6)
 
     # force regulation along the probe axis
     desired_force_n: float = _p(5.0, "force.desired_n", "Desired contact force F_d along the probe axis "
@@ -138,7 +136,7 @@ class AdmittanceParams:
                                        "exponential filter on the wrench (0: off).", "s", 0.0, 1.0)
     deadband_force_n: float = _p(0.2, "wrench.deadband_force_n", "Deadband on the force fed to the "
                                  "admittance law along x and y (not on the force-regulated probe axis).", "N", 0.0, 5.0)
-    deadband_torque_nm: float = _p(0.02, "wrench.deadband_torque_nm", "Deadband on the torque fed to "
+    deadband_torque_nm: float = _p(0.005, "wrench.deadband_torque_nm", "Deadband on the torque fed to "
                                    "the admittance law.", "N m", 0.0, 1.0)
     tare_on_activation: bool = _p(True, "wrench.tare_on_activation", "Average the compensated wrench "
                                   "at rest on activation and subtract it from then on.")
