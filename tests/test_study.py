@@ -139,7 +139,7 @@ def test_study_pipeline_end_to_end_on_a_small_case(tmp_path):
     assert doc["config"]["fractions"] == fractions
     for variant in ("true_phase", "estimated_phase"):
         summary = doc["summary"][variant]
-        for method in ("ipromp", "interval", "interval_upper", "interval_lower"):
+        for method in ("ipromp", "interval", "interval_upper", "interval_lower", "interval_equal_blend", "ipromp_prior"):
             for metric in ("rmse_3d_mm", "rmse_in_plane_mm"):
                 stats = summary[method][metric]
                 assert len(stats["mean"]) == len(stats["sd"]) == 4
@@ -157,6 +157,11 @@ def test_study_pipeline_end_to_end_on_a_small_case(tmp_path):
             mean = doc["summary"][variant][method]["rmse_in_plane_mm"]["mean"]
             assert np.mean(mean[2:]) < 0.8 * np.mean(mean[:2]), (variant, method, mean)
             assert mean[-1] < mean[0], (variant, method, mean)
+    # conditioning on the image features beats the demonstrations' mean once much is seen
+    for variant in ("true_phase", "estimated_phase"):
+        prior = doc["summary"][variant]["ipromp_prior"]["rmse_in_plane_mm"]["mean"]
+        assert len(set(prior)) == 1  # the prior does not depend on the observed fraction
+        assert doc["summary"][variant]["ipromp"]["rmse_in_plane_mm"]["mean"][-1] < 0.5 * prior[-1]
     # an unknown duration costs most when little is seen, and little once most of the scan is seen
     true_phase = doc["summary"]["true_phase"]["ipromp"]["rmse_in_plane_mm"]["mean"]
     estimated = doc["summary"]["estimated_phase"]["ipromp"]["rmse_in_plane_mm"]["mean"]
@@ -164,8 +169,9 @@ def test_study_pipeline_end_to_end_on_a_small_case(tmp_path):
     assert estimated[-1] < 1.5 * true_phase[-1]
 
     table = (out / "study.md").read_text()
-    for percent in ("| 5 %", "| 35 %", "| 65 %", "| 95 %"):
-        assert table.count(percent) == 2  # one row per phase variant
+    for percent in (5, 35, 65, 95):  # one row per phase variant
+        assert sum(line.startswith(f"| {percent} % |") for line in table.splitlines()) == 2
+    assert "fixed 0.5 blend" in table
     assert "17.83" in table
     png = (out / "study.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000

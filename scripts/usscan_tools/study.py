@@ -40,7 +40,7 @@ from .study_selection import SelectionGrid, select_parameters  # noqa: E402
 
 TRAIN_SCENARIO_SEED, TRAIN_EXPERT_SEED = 1000, 2000
 TEST_SCENARIO_SEED, TEST_EXPERT_SEED = 3000, 4000
-METHODS = ("ipromp", "interval", "interval_upper", "interval_lower")
+METHODS = ("ipromp", "interval", "interval_upper", "interval_lower", "interval_equal_blend", "ipromp_prior")
 
 
 def _root() -> Path:

@@ -32,10 +32,12 @@ METRICS = ("rmse_3d_mm", "rmse_in_plane_mm")
 class PlacementScores:
     """Scores of one test demonstration, per fraction: ``scores[method][metric]`` (F,).
 
-    Methods: "ipromp", "interval", and the interval model's own "interval_upper" and
-    "interval_lower" predictions (same conditioning, no blend). ``alpha`` (F,) is the interval
-    model's robot alpha after each prefix; ``duration_s`` (F,) per method the duration used
-    (the true one, or the estimate).
+    Methods: "ipromp", "interval"; for the analysis, the interval model's own "interval_upper"
+    and "interval_lower" predictions (same conditioning, no blend), their fixed equal blend
+    "interval_equal_blend" (alpha kept at 0.5: averaging without adaptation), and "ipromp_prior",
+    the unconditioned iProMP mean (what the demonstrations alone predict; in the estimated
+    variant at the mean training duration). ``alpha`` (F,) is the interval model's robot alpha
+    after each prefix; ``duration_s`` (F,) per method the duration used (true, or the estimate).
     """
 
     scores: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
@@ -68,8 +70,11 @@ def evaluate_placement(ipromp: IProMP, ipromp_noise: float, interval: IntervalIP
     out = PlacementScores(alpha=np.empty(n), duration_s={"ipromp": np.empty(n), "interval": np.empty(n)})
     models = {"ipromp": (ipromp, ipromp_noise), "interval": (interval, interval_noise)}
     conditioned = dict.fromkeys(models)
+    prior_duration = demo.duration_s if variant == "true_phase" else ipromp.mean_duration
+    prior = ipromp.mean_trajectory(np.minimum(times / prior_duration, 1.0))[:, robot]
     seen = 0
     for f, prefix in enumerate(prefixes):
+        _record(out, "ipromp_prior", f, n, prior, truth)
         for method, (model, noise) in models.items():
             if variant == "true_phase":
                 new = prefix[seen:]
@@ -90,7 +95,10 @@ def evaluate_placement(ipromp: IProMP, ipromp_noise: float, interval: IntervalIP
             _record(out, method, f, n, current.mean_trajectory(eval_phases)[:, robot], truth)
             if method == "interval":
                 out.alpha[f] = float(current.alpha[robot[0]])
-                for part, component in (("interval_upper", current.upper), ("interval_lower", current.lower)):
-                    _record(out, part, f, n, component.mean_trajectory(eval_phases)[:, robot], truth)
+                upper = current.upper.mean_trajectory(eval_phases)[:, robot]
+                lower = current.lower.mean_trajectory(eval_phases)[:, robot]
+                _record(out, "interval_upper", f, n, upper, truth)
+                _record(out, "interval_lower", f, n, lower, truth)
+                _record(out, "interval_equal_blend", f, n, 0.5 * (upper + lower), truth)
         seen = prefix.size
     return out

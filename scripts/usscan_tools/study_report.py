@@ -113,7 +113,32 @@ def markdown(config: dict[str, Any], summary: dict[str, Any]) -> str:
                 lines.append(f"{label}, observed ≤ 55 %: improvement {min(imp):+.2f} % to {max(imp):+.2f} % "
                              f"(paper: {PAPER_RANGE[0]:.2f} % to {PAPER_RANGE[1]:.2f} %).")
         lines.append("")
+    lines += _analysis_table(fractions, summary)
     return "\n".join(lines)
+
+
+ANALYSIS_METHODS = {"ipromp_prior": "iProMP, no observation", "ipromp": "iProMP",
+                    "interval_lower": "interval: lower alone", "interval_upper": "interval: upper alone",
+                    "interval_equal_blend": "interval: fixed 0.5 blend", "interval": "interval iProMP"}
+
+
+def _analysis_table(fractions: list[float], summary: dict[str, Any]) -> list[str]:
+    """In-plane mean RMSE of the analysis methods at a few fractions, true and estimated phase."""
+    shown = [i for i, f in enumerate(fractions) if round(100 * f) in (5, 15, 25, 35, 55, 75, 100)]
+    lines = ["## Analysis: components of the interval model (in-plane mean RMSE, mm)", "",
+             "| phase | method | " + " | ".join(f"{100 * fractions[i]:.0f} %" for i in shown) + " |",
+             "|:--|:--|" + "---:|" * len(shown)]
+    for variant in VARIANTS:
+        if variant not in summary:
+            continue
+        for method, label in ANALYSIS_METHODS.items():
+            means = summary[variant][method]["rmse_in_plane_mm"]["mean"]
+            lines.append(f"| {variant.replace('_', ' ')} | {label} | " + " | ".join(f"{means[i]:.3f}" for i in shown) + " |")
+        alpha = summary[variant]["interval_alpha_mean"]
+        lines.append(f"| {variant.replace('_', ' ')} | interval robot alpha (mean) | "
+                     + " | ".join(f"{alpha[i]:.3f}" for i in shown) + " |")
+    lines.append("")
+    return lines
 
 
 def plot(path: Path, config: dict[str, Any], values: dict[str, dict[str, dict[str, np.ndarray]]]) -> None:

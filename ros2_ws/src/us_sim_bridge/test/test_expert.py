@@ -143,3 +143,24 @@ def test_bad_input_is_rejected():
         path.angles(np.array([0.0, np.nan]))
     with pytest.raises(ValueError, match="no scenarios"):
         demonstrate_scenarios([], seed=0)
+
+
+def test_mirrored_seroma_gives_the_same_images_and_the_opposite_elevation_motion():
+    """Reflecting the seroma through the start image plane changes no image feature but flips the
+    elevation component of the motion: the features cannot tell which way to go in elevation."""
+    style = ExpertStyle(wobble_rms_m=(0.0, 0.0), roll_drift_sd_rad=0.0, roll_wobble_rms_rad=0.0)
+    for scenario in SCENARIOS:
+        phantom, start = scenario.phantom(), scenario.probe_start
+        elevation = phantom.probe_pose(start.polar_rad, start.azimuth_rad, start.roll_rad).rotation[:, 1]
+        mirrored_center = phantom.seroma_center - 2.0 * (phantom.seroma_center @ elevation) * elevation
+        if mirrored_center[2] - phantom.seroma_radius_m <= 0.0:
+            continue  # the mirror image would reach below the breast base
+        mirrored = dataclasses.replace(phantom, seroma_center=mirrored_center)
+        a = demonstrate(phantom, start, np.random.default_rng(4), style)
+        b = demonstrate(mirrored, start, np.random.default_rng(4), style)
+        np.testing.assert_allclose(b.features, a.features, atol=1e-9)
+        np.testing.assert_allclose(b.motion[:, [0, 2]], a.motion[:, [0, 2]], atol=1e-9)
+        np.testing.assert_allclose(b.motion[:, 1], -a.motion[:, 1], atol=1e-9)
+        assert np.abs(a.motion[-1, 1]) > 1e-3  # a real elevation move, now in the other direction
+        return
+    pytest.fail("no scenario whose mirror image fits in the breast")
