@@ -19,7 +19,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -266,10 +266,25 @@ def _geodesic_step(polar: float, azimuth: float, heading: float, angle: float) -
 
 
 def generate_scenarios(count: int, seed: int, area: OperationArea = OperationArea(),
-                       ranges: ScenarioRanges = ScenarioRanges(), prefix: str = "s") -> list[Scenario]:
-    """``count`` random scenarios, the same for the same seed."""
+                       ranges: ScenarioRanges = ScenarioRanges(), prefix: str = "s",
+                       accept: Callable[[Scenario], bool] | None = None) -> list[Scenario]:
+    """``count`` random scenarios, the same for the same seed (and the same ``accept``).
+
+    ``accept`` (optional) keeps only the scenarios it returns True for, drawing again otherwise:
+    e.g. `us_sim_bridge.world.SimWorld.is_reachable` keeps only starts the arm can reach.
+    """
     if count < 1:
         raise ValueError(f"count must be >= 1, got {count}")
     rng = np.random.default_rng(seed)
     width = max(3, len(str(count)))
-    return [random_scenario(rng, f"{prefix}{i + 1:0{width}d}", area, ranges) for i in range(count)]
+    scenarios: list[Scenario] = []
+    for i in range(count):
+        name = f"{prefix}{i + 1:0{width}d}"
+        for _ in range(100):
+            scenario = random_scenario(rng, name, area, ranges)
+            if accept is None or accept(scenario):
+                break
+        else:
+            raise ValueError(f"no acceptable scenario for {name} in 100 draws; check the area and ranges")
+        scenarios.append(scenario)
+    return scenarios

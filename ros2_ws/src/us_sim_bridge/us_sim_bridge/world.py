@@ -261,6 +261,14 @@ class SimWorld:
             )
         return result.q
 
+    def is_reachable(self, scenario: Scenario) -> bool:
+        """True when the arm can reach the scenario's start pose (see `start_joint_positions`)."""
+        try:
+            self.start_joint_positions(scenario)
+        except ValueError:
+            return False
+        return True
+
     def solve_ik(self, probe_pose_world: Pose) -> IkResult:
         """Joint positions that put the probe frame at a world pose (kinematics only)."""
         r = self._ik_robot
