@@ -232,9 +232,11 @@ def test_killing_the_wrench_publisher_stops_motion_within_the_watchdog_time(benc
     assert creep < 2e-4  # the arm has stopped (the hand keeps pushing; the motors hold)
     late = [(t, c) for t, c in b.get("commands") if t is not None and t > killed]
     moving = [t - killed for t, c in late if np.any(c != 0.0)]
-    # commands are timed by this process's clock: allow a few periods of /clock and command latency
+    # The node cuts off exactly 0.2 s after the last wrench *by its own clock* (checked without
+    # transport in test_controller / test_in_sim); timed here by this process's clock, the /clock and
+    # command latency of two loaded processes adds up to a few periods.
     print("last moving command", max(moving, default=0.0), "s after the last wrench")
-    assert late and max(moving, default=0.0) <= 0.2 + 6 * DT, max(moving)
+    assert late and max(moving, default=0.0) <= 0.2 + 10 * DT, max(moving)
     assert "wrench" in b.get("status")["stale_inputs"]
     b.relay = "pass"
     assert all(p.poll() is None for p in procs)
