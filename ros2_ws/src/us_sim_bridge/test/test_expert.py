@@ -52,6 +52,12 @@ def test_angles_reproduce_the_poses(demos):
         pose = probe_pose_on_sphere(radius, *angles)
         np.testing.assert_allclose(pose.position, position, atol=1e-12)
         np.testing.assert_allclose(pose.rotation, rotation, atol=1e-9)
+    # the path is a function of time: between samples too (the clinician node follows it)
+    times = np.linspace(0.0, demo.duration_s, 7)[1:-1] + 0.011
+    for pose, angles in zip(demo.path.poses(times), demo.path.angles(times)):
+        expected = probe_pose_on_sphere(radius, *angles)
+        np.testing.assert_allclose(pose.position, expected.position, atol=1e-12)
+        np.testing.assert_allclose(pose.rotation, expected.rotation, atol=1e-9)
 
 
 def test_sampled_at_the_image_rate_for_a_human_duration(demos):
