@@ -87,13 +87,31 @@ def test_sign_convention_of_the_simulated_sensor(world):
     np.testing.assert_allclose(external_wrench(world.wrench_probe(), gravity)[:3], 0.0, atol=0.05)
 
 
-@pytest.mark.parametrize("mode", ["hold", "hand_guiding"])
-def test_steady_contact_force_on_the_phantom(world, kin, mode):
+class NoisySensor:
+    """The simulated reading plus white noise (N, N m rms), as a real F/T sensor has."""
+
+    def __init__(self, world, force_rms: float, torque_rms: float) -> None:
+        self.world, self.rms = world, np.array([force_rms] * 3 + [torque_rms] * 3)
+        self.rng = np.random.default_rng(0)
+
+    def reading(self) -> np.ndarray:
+        return self.world.wrench_probe() + self.rng.normal(size=6) * self.rms
+
+
+@pytest.mark.parametrize("mode, noise", [("hold", None), ("hand_guiding", None), ("hand_guiding", (0.2, 0.01))])
+def test_steady_contact_force_on_the_phantom(world, kin, mode, noise):
     loop = Loop(world, kin, AdmittanceParams(mode=mode))
-    loop.run(2.0)
-    steady = loop.run(1.0)["force"]  # ground truth normal force of the tissue
+    sensor = NoisySensor(world, *noise) if noise else None
+    forces, positions = [], []
+    for i in range(int(3.0 / loop.params.dt)):
+        loop.cycle(reading=sensor.reading() if sensor else None)
+        forces.append(world.contact().normal_force_n)  # ground truth normal force of the tissue
+        positions.append(world.probe_pose_world().position)
+    steady = np.array(forces[int(2.0 / loop.params.dt):])
     assert np.all(np.abs(steady - 5.0) <= 0.5), (steady.min(), steady.max())
     assert abs(steady.mean() - 5.0) < 0.1
+    drift = np.linalg.norm(positions[-1] - positions[int(2.0 / loop.params.dt)])
+    assert drift < 1e-4  # no creeping in the free axes of hand guiding, with or without noise
 
 
 def angle_to_surface_normal(world) -> float:
