@@ -12,3 +12,5 @@ export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 export PYTHONDONTWRITEBYTECODE=1
 unset _us_root _us_nounset
+# Small dense matrices everywhere (ProMP, IK): threaded OpenBLAS only adds contention on 2 cores.
+export OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1}
