@@ -59,13 +59,6 @@ class AdmittanceLaw:
         self._phi = np.stack([_axis_transition(m[i], d[i], k[i], self.dt) for i in range(6)])
         self._gains = key
 
-    @property
-    def gains(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Current (M, D, K)."""
-        if self._gains is None:
-            raise RuntimeError("set_gains() first")
-        return tuple(np.array(g) for g in self._gains)  # type: ignore[return-value]
-
     def step(self, wrench_error: np.ndarray, pose_error: np.ndarray) -> np.ndarray:
         """Advance one period; returns the velocity to command over it (6,), probe frame.
 
