@@ -58,10 +58,9 @@ def main() -> None:
     masks = [seg(f) for f in frames[:20]]
 
     full_config = replace(seg.config, image_size=256)
-    full = build_unet(full_config).eval().to(memory_format=torch.channels_last)
-    grid_inputs = [image_to_tensor(resize_image(f, grid)[None]).contiguous(memory_format=torch.channels_last)
-                   for f in frames]
-    full_inputs = [image_to_tensor(f[None]).contiguous(memory_format=torch.channels_last) for f in frames]
+    full = build_unet(full_config).eval()
+    grid_inputs = [image_to_tensor(resize_image(f, grid)[None]) for f in frames]
+    full_inputs = [image_to_tensor(f[None]) for f in frames]
 
     def forward(model):
         def run(x):
@@ -71,7 +70,7 @@ def main() -> None:
 
     rows = [
         (f"Segmenter end to end (committed weights, {grid} x {grid} grid)", _time_ms(seg, frames)),
-        (f"U-Net forward only, {grid} x {grid} grid", _time_ms(forward(seg._model), grid_inputs)),
+        (f"U-Net forward only, {grid} x {grid} grid", _time_ms(forward(seg.model), grid_inputs)),
         ("same U-Net on the full 256 x 256 grid (reference, untrained)", _time_ms(forward(full), full_inputs)),
         ("node post-processing: small components + mask_features",
          _time_ms(lambda m: mask_features(remove_small_components(m, 20), spacing), masks * (len(frames) // 20))),

@@ -58,14 +58,20 @@ class Segmenter:
         self.weights = Path(weights) if weights is not None else DEFAULT_WEIGHTS
         self.threshold = float(threshold)
         self.device = torch.device(device)
+        # plain NCHW: channels_last measured slower for this small network on the 96 x 96 grid
         model, config = load_weights(self.weights, str(self.device))
-        self._model = model.to(memory_format=torch.channels_last)
+        self._model = model
         self.config: UNetConfig = config
+
+    @property
+    def model(self) -> torch.nn.Module:
+        """The U-Net (eval mode) on the network grid: (N, 1, S, S) in [0, 1] -> logits."""
+        return self._model
 
     def logits(self, image: np.ndarray) -> torch.Tensor:
         """Network output (1, 1, S, S) on the network grid for a checked uint8 (H, W) image."""
         grid = resize_image(check_image(image), self.config.image_size)
-        x = image_to_tensor(grid[None]).to(self.device).contiguous(memory_format=torch.channels_last)
+        x = image_to_tensor(grid[None]).to(self.device)
         with torch.inference_mode():
             return self._model(x)
 
