@@ -80,7 +80,8 @@ class SimDataSpec:
                       f"{self.far_arc_m * 1e3:.0f} mm from the centred pose, the rest up to "
                       f"{self.near_arc_m * 1e3:.0f} mm; any roll"),
             "contact": (f"indentation {self.indentation_m[0] * 1e3:.1f}..{self.indentation_m[1] * 1e3:.1f} mm, "
-                        f"{self.shallow_fraction:.0%} shallow ({self.shallow_m[0] * 1e3:.1f}..{self.shallow_m[1] * 1e3:.1f} mm, "
+                        f"{self.shallow_fraction:.0%} shallow "
+                        f"({self.shallow_m[0] * 1e3:.1f}..{self.shallow_m[1] * 1e3:.1f} mm, "
                         f"partial contact), {self.gel_gap_fraction:.0%} with an edge gel gap"),
             "render parameters": "per scenario: " + ", ".join(f"{k} {v[0]}..{v[1]}" for k, v in PARAM_RANGES.items()),
         }
@@ -124,7 +125,8 @@ def surface_step(polar_rad: float, azimuth_rad: float, heading_rad: float, arc_r
     e_polar = np.array([math.cos(polar_rad) * math.cos(azimuth_rad),
                         math.cos(polar_rad) * math.sin(azimuth_rad), -math.sin(polar_rad)])
     e_azimuth = np.cross(n, e_polar)
-    d = math.cos(arc_rad) * n + math.sin(arc_rad) * (math.cos(heading_rad) * e_polar + math.sin(heading_rad) * e_azimuth)
+    tangent = math.cos(heading_rad) * e_polar + math.sin(heading_rad) * e_azimuth
+    d = math.cos(arc_rad) * n + math.sin(arc_rad) * tangent
     return float(math.acos(np.clip(d[2], -1.0, 1.0))), float(math.atan2(d[1], d[0]))
 
 

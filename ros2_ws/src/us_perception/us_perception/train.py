@@ -224,7 +224,8 @@ def card_markdown(card: dict[str, Any]) -> str:
     lines = [
         "# Model card: seroma U-Net",
         "",
-        f"- weights: `{card['weights']}` ({card['weights_bytes'] / 1e6:.2f} MB, sha256 `{card['weights_sha256'][:16]}...`), "
+        f"- weights: `{card['weights']}` ({card['weights_bytes'] / 1e6:.2f} MB, "
+        f"sha256 `{card['weights_sha256'][:16]}...`), "
         f"{card['parameters']} parameters",
         f"- architecture: MONAI 2-D UNet, channels {arch['channels']}, strides {arch['strides']}, "
         f"{arch['num_res_units']} residual unit(s); runs on a {arch['image_size']} x {arch['image_size']} grid "
@@ -276,7 +277,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src.add_argument("--scenario-count", type=int, default=200, help="simulated: scenarios to draw (default 200)")
     src.add_argument("--poses-per-scenario", type=int, default=16,
                      help="simulated: probe poses rendered per scenario (default 16)")
-    src.add_argument("--data-seed", type=int, default=1000, help="simulated: seed of scenarios and poses (default 1000)")
+    src.add_argument("--data-seed", type=int, default=1000,
+                     help="simulated: seed of scenarios and poses (default 1000)")
     net = parser.add_argument_group("network")
     net.add_argument("--image-size", type=int, default=UNetConfig.image_size,
                      help=f"side of the network grid, px (default {UNetConfig.image_size})")
@@ -290,9 +292,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     opt.add_argument("--seed", type=int, default=TrainSettings.seed, help="seed of split, init and augmentation")
     opt.add_argument("--held-out", type=float, default=0.15, help="fraction of groups held out (default 0.15)")
     opt.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
-    opt.add_argument("--threshold", type=float, default=0.5, help="probability threshold recorded in the card")
+    opt.add_argument("--threshold", type=float, default=0.5,
+                     help="probability threshold of the held-out evaluation (recorded in the card)")
     opt.add_argument("--min-area-px", type=int, default=20,
-                     help="held-out evaluation drops predicted components smaller than this, as the node does (default 20)")
+                     help="held-out evaluation drops predicted components smaller than this, "
+                     "as the node does (default 20)")
     parser.add_argument("--out", type=Path, required=True,
                         help=f"output folder for {WEIGHTS_NAME}, {CARD_JSON}, {CARD_MD}")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
