@@ -14,3 +14,5 @@ export PYTHONDONTWRITEBYTECODE=1
 unset _us_root _us_nounset
 # Small dense matrices everywhere (ProMP, IK): threaded OpenBLAS only adds contention on 2 cores.
 export OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1}
+# torch's OpenMP threads busy-wait by default, which starves the other nodes on 2 shared cores.
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
