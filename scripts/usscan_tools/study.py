@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
                   "robot_frame": "probe translation relative to the start pose, in the start probe frame (mm)"},
         "rmse": "sqrt(mean over the test demo's 30 Hz samples of |predicted - true|^2), mm; 3d: dx, dy, dz; "
                 "in_plane: dx (lateral), dz (beam)",
-        "params": {"ipromp": vars(selected.ipromp), "interval": vars(selected.interval), "file": str(params_path)},
+        "params": {"ipromp": vars(selected.ipromp), "interval": vars(selected.interval), "file": os.path.relpath(params_path, _root())},
         "runtime_s": round(runtime, 1),
     }
     summary = summarise(values)
