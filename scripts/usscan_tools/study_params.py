@@ -1,7 +1,7 @@
 """Model parameters of the study (iProMP and interval iProMP) and the selected-parameters file.
 
-Widths are given in units of the basis-centre spacing 1 / (N - 1) (1.0 = the library default of
-`us_promp_core.IProMP`); ridge factors as in the library (added to Psi^T Psi); ``cov_reg`` is the
+Widths are given in units of the basis-centre spacing 1 / (N - 1) (the library defaults of
+`us_promp_core` are this selection); ridge factors as in the library (added to Psi^T Psi); ``cov_reg`` is the
 library's relative weight-covariance regularisation; ``noise`` is the observation-noise variance
 used when conditioning, in standardised feature units^2 (features have unit variance over the
 training samples).

@@ -28,7 +28,7 @@ def test_defaults_and_structure(demos):
     model = IntervalIProMP().fit(demos, [0, 1])
     assert isinstance(model.upper, IProMP) and isinstance(model.lower, IProMP)
     assert model.upper.width > model.lower.width
-    assert model.upper.ridge == 1e-4 and model.lower.ridge == 1e-6
+    assert model.upper.ridge == 1e-6 and model.lower.ridge == 1e-6 and model.gamma == 100.0
     np.testing.assert_array_equal(model.alpha, np.full(4, 0.5))
     assert model.alpha.shape == (4,) and model.alpha_history.shape == (1, 4)
     assert model.basis(np.linspace(0, 1, 9)).shape == (9, 15)

@@ -98,17 +98,18 @@ class IProMP:
 
     Parameters (all keyword):
         n_basis: N Gaussians per dimension.
-        width: basis standard deviation in phase units (default: centre spacing 1 / (N - 1)).
+        width: basis standard deviation in phase units (default: half the centre spacing
+            1 / (N - 1), chosen by cross-validation in the simulation study).
         ridge: ridge factor lambda of the per-demo regression (>= 0).
         cov_reg: weight-covariance regularisation: eps_d = cov_reg * (mean diagonal of the
             dimension-d block of the sample covariance) is added to that block's diagonal (>= 0).
     """
 
     def __init__(
-        self, n_basis: int = 15, width: float | None = None, ridge: float = 1e-6, cov_reg: float = 1e-6
+        self, n_basis: int = 15, width: float | None = None, ridge: float = 1e-6, cov_reg: float = 1e-5
     ) -> None:
         n_basis = positive_int(n_basis, "n_basis")
-        self._basis = GaussianBasis(n_basis, default_width(n_basis) if width is None else width)
+        self._basis = GaussianBasis(n_basis, 0.5 * default_width(n_basis) if width is None else width)
         self._ridge = positive_scalar(ridge, "ridge", allow_zero=True)
         self._cov_reg = positive_scalar(cov_reg, "cov_reg", allow_zero=True)
         self._stats: DemoStatistics | None = None

@@ -47,7 +47,8 @@ class IntervalIProMP:
     Parameters (all keyword):
         n_basis: N Gaussians per dimension (both models).
         upper_width, lower_width: basis standard deviations (phase units), upper >= lower;
-            defaults 1.5 and 0.75 times the centre spacing 1 / (N - 1).
+            defaults 4.0 and 0.5 times the centre spacing 1 / (N - 1) (chosen by cross-validation
+            on training demonstrations in the simulation study, results/study/selected_params.json).
         upper_ridge, lower_ridge: ridge factors of the two models (>= 0).
         cov_reg: relative weight-covariance regularisation of both models (see IProMP).
         gamma: adaptation gain (> 0, dimensionless, see the module docstring).
@@ -60,17 +61,17 @@ class IntervalIProMP:
         n_basis: int = 15,
         upper_width: float | None = None,
         lower_width: float | None = None,
-        upper_ridge: float = 1e-4,
+        upper_ridge: float = 1e-6,
         lower_ridge: float = 1e-6,
-        cov_reg: float = 1e-6,
-        gamma: float = 20.0,
+        cov_reg: float = 1e-5,
+        gamma: float = 100.0,
         alpha0: float = 0.5,
         unobserved_alpha: str = "mean",
     ) -> None:
         n_basis = positive_int(n_basis, "n_basis")
         spacing = default_width(n_basis)
-        upper_width = 1.5 * spacing if upper_width is None else positive_scalar(upper_width, "upper_width")
-        lower_width = 0.75 * spacing if lower_width is None else positive_scalar(lower_width, "lower_width")
+        upper_width = 4.0 * spacing if upper_width is None else positive_scalar(upper_width, "upper_width")
+        lower_width = 0.5 * spacing if lower_width is None else positive_scalar(lower_width, "lower_width")
         if upper_width < lower_width:
             raise ValueError(
                 f"upper_width ({upper_width:g}) must be >= lower_width ({lower_width:g}): the upper "
