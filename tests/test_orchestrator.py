@@ -1,7 +1,6 @@
 """The orchestrator resolves executables like `ros2 run`, passes --ros-args, and stops its nodes."""
 from __future__ import annotations
 
-import os
 import stat
 import time
 from pathlib import Path
