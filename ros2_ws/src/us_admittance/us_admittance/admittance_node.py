@@ -152,33 +152,28 @@ class AdmittanceNode(Node):
     def _warn_input(self, what: str, why: str) -> None:
         self.get_logger().error(f"ignored {what}: {why}", throttle_duration_sec=THROTTLE_S)
 
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _feed(self, topic: str, setter, *args) -> None:
+        """Hand one input sample to the controller; a refusal or an error is logged, never raised."""
         try:
-            why = self.controller.set_joint_state(list(msg.name), np.asarray(msg.position, dtype=float), self._now())
+            why = setter(*args, self._now())
         except Exception as exc:  # noqa: BLE001 - never die of an input
             why = f"{type(exc).__name__}: {exc}"
         if why:
-            self._warn_input("/joint_states", why)
+            self._warn_input(topic, why)
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        self._feed("/joint_states", self.controller.set_joint_state, list(msg.name),
+                   np.asarray(msg.position, dtype=float))
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         f, t = msg.wrench.force, msg.wrench.torque
-        try:
-            why = self.controller.set_wrench(np.array([f.x, f.y, f.z, t.x, t.y, t.z]), msg.header.frame_id,
-                                             self._now())
-        except Exception as exc:  # noqa: BLE001
-            why = f"{type(exc).__name__}: {exc}"
-        if why:
-            self._warn_input("/ft/wrench", why)
+        self._feed("/ft/wrench", self.controller.set_wrench, np.array([f.x, f.y, f.z, t.x, t.y, t.z]),
+                   msg.header.frame_id)
 
     def _on_target(self, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation
-        try:
-            why = self.controller.set_target(np.array([p.x, p.y, p.z]), np.array([q.x, q.y, q.z, q.w]),
-                                             msg.header.frame_id, self._now())
-        except Exception as exc:  # noqa: BLE001
-            why = f"{type(exc).__name__}: {exc}"
-        if why:
-            self._warn_input("/scan/target_pose", why)
+        self._feed("/scan/target_pose", self.controller.set_target, np.array([p.x, p.y, p.z]),
+                   np.array([q.x, q.y, q.z, q.w]), msg.header.frame_id)
 
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         fault = self.controller.faults.fault.value
