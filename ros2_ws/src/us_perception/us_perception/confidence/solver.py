@@ -1,8 +1,8 @@
 """Sparse Cholesky (CHOLMOD through cvxopt) for the confidence-map system of one image shape.
 
-The matrix pattern is fixed by the shape (see lattice.py), so the symbolic analysis (fill-reducing
-ordering, elimination tree, supernodes) is done once here and every frame only refactorises the
-numbers and solves. The system matrix is built from arrays once; afterwards its value array is
+The matrix pattern is fixed by the shape (see lattice.py), so the symbolic analysis (elimination
+tree, supernodes) is done once here, with the nested-dissection order of ordering.py in place of
+CHOLMOD's own AMD, and every frame only refactorises the numbers and solves. The system matrix is built from arrays once; afterwards its value array is
 overwritten in place (no per-frame conversion through Python lists).
 """
 
@@ -12,6 +12,7 @@ import numpy as np
 from cvxopt import cholmod, matrix, spmatrix
 
 from .lattice import LatticePattern
+from .ordering import nested_dissection_order
 
 
 class LaplacianSolver:
@@ -29,7 +30,15 @@ class LaplacianSolver:
         if not (np.array_equal(np.asarray(self._matrix.I).ravel(), pattern.rows)
                 and np.array_equal(np.asarray(self._matrix.J).ravel(), pattern.cols)):
             raise RuntimeError("cvxopt reordered the confidence-map pattern; value slots would be wrong")
-        self._factor = cholmod.symbolic(self._matrix, uplo="L")
+        order = matrix(nested_dissection_order(pattern.height - 2, pattern.width))
+        # nmethods = 1: CHOLMOD takes the given order (by default it also tries AMD and keeps the one it rates best).
+        previous = dict(cholmod.options)
+        cholmod.options["nmethods"] = 1
+        try:
+            self._factor = cholmod.symbolic(self._matrix, p=order, uplo="L")
+        finally:
+            cholmod.options.clear()
+            cholmod.options.update(previous)
 
     def factorise(self, values: np.ndarray) -> None:
         """Numeric Cholesky factorisation of A with new lower-triangle values (CSC slot order)."""
