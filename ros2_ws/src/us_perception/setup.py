@@ -9,7 +9,8 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={PACKAGE: ["models/*.pt", "models/*.json", "models/*.md"]},  # committed U-Net weights + card
+    # committed U-Net weights + card; the C source of the confidence solver kernel (compiled on first use)
+    package_data={PACKAGE: ["models/*.pt", "models/*.json", "models/*.md", "confidence/*.c"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),

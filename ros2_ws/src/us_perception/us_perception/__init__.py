@@ -10,6 +10,7 @@ _LAZY: dict[str, str] = {
     "Segmenter": ".segmenter",
     "confidence_map": ".confidence",
     "ConfidenceMapper": ".confidence",
+    "ConfidenceMapPool": ".confidence",
     "confidence_moment": ".confidence_moment",
     "ConfidenceMoment": ".confidence_moment",
     "mask_features": ".features",

@@ -5,21 +5,23 @@ default beta = 90 the map reacts to pixel-level noise (1 % additive noise on a s
 it by ~0.08, a 1 px probe step by ~0.13-0.2), so the system matrix changes everywhere between
 frames. A previous frame's Cholesky factor is then a useless preconditioner (PCG warm-started from
 the previous map stays at ~0.2 max error after 10 iterations), and vertical-line / strip
-block-Jacobi and AMG (Ruge-Stuben, smoothed aggregation) preconditioned CG need 60 to 300
-iterations for 1e-3. Only a factorisation of the current matrix meets the 1e-3 target, so the fast
-mode keeps everything that does not depend on the pixel values and redoes only the numeric
-factorisation and the solve:
+block-Jacobi, overlapping Schwarz and AMG (Ruge-Stuben, smoothed aggregation) preconditioned CG
+need tens to hundreds of iterations for 1e-3: regions walled off by near-floor weights (1e-5)
+leave errors of order 1 behind tiny residuals. Only a factorisation of the current matrix meets
+the 1e-3 target, so the fast mode keeps everything that does not depend on the pixel values and
+redoes only the numeric factorisation and the solve:
 
-- the lattice pattern, its value slots (index arrays) and the CHOLMOD symbolic analysis are built
-  once per image shape and reused (saves the ~45 ms analysis of every stateless call);
-- the matrix values are written in place into the existing sparse matrix;
+- the lattice pattern, its value slots and the solver's symbolic work are built once per image
+  shape and reused;
+- the solver is the lattice-specialised multifrontal Cholesky of grid_cholesky.py (~45 ms
+  factorisation + ~7 ms solve at 256 x 256 on this machine's cores) when its C kernel builds,
+  else CHOLMOD with the nested-dissection order (~70 ms + ~9 ms); `solver` picks one by name;
 - a frame identical to the previous one returns the previous map without solving.
 
-At 256 x 256 on an idle 2-core machine that is ~75 ms numeric factorisation + ~10 ms solve +
-~7 ms weights and assembly per frame (about 11 frames/s, ~10x MONAI); 128 x 128 runs at ~30
-frames/s. `downsample` > 1 trades accuracy for speed (the map of the block-averaged image,
-bilinearly upsampled): it is a different map, off the exact one by ~0.25 (max) / ~0.03 (mean)
-at downsample 2 on speckled images, so it does not meet the 1e-3 target.
+One mapper uses one core. ConfidenceMapPool (pool.py) runs one per worker process for streams.
+`downsample` > 1 trades accuracy for speed (the map of the block-averaged image, bilinearly
+upsampled): it is a different map, off the exact one by ~0.25 (max) / ~0.03 (mean) at
+downsample 2 on speckled images, so it does not meet the 1e-3 target.
 """
 
 from __future__ import annotations
@@ -30,22 +32,33 @@ import numpy as np
 from .exact import assemble_map, system_values
 from .image import check_image, check_parameters
 from .lattice import lattice_pattern
+from .grid_cholesky import GridCholesky, kernel_available
 from .solver import LaplacianSolver
+
+SOLVERS = ("auto", "grid", "cholmod")
 
 
 class ConfidenceMapper:
     """Callable image (H, W) -> confidence map (H, W) float64 in [0, 1], keeping state between frames.
 
     With downsample == 1 the result equals `confidence_map` to solver round-off (~1e-10).
-    Not thread-safe: use one mapper per thread.
+    `solver`: "grid" (grid_cholesky.py; RuntimeError if its C kernel cannot be built), "cholmod",
+    or "auto" (grid if it builds, else cholmod). Not thread-safe: use one mapper per thread.
     """
 
-    def __init__(self, alpha: float = 2.0, beta: float = 90.0, gamma: float = 0.05, downsample: int = 1) -> None:
+    def __init__(
+        self, alpha: float = 2.0, beta: float = 90.0, gamma: float = 0.05, downsample: int = 1, solver: str = "auto"
+    ) -> None:
         self.alpha, self.beta, self.gamma = check_parameters(alpha, beta, gamma)
         if int(downsample) != downsample or downsample < 1:
             raise ValueError(f"downsample must be an integer >= 1, got {downsample}")
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got '{solver}'")
+        if solver == "grid" and not kernel_available():
+            raise RuntimeError("solver 'grid' needs its C kernel, which could not be built (see grid_cholesky.py)")
         self.downsample = int(downsample)
-        self._solver: LaplacianSolver | None = None
+        self.solver = "grid" if solver == "grid" or (solver == "auto" and kernel_available()) else "cholmod"
+        self._solver: GridCholesky | LaplacianSolver | None = None
         self._last_input: np.ndarray | None = None
         self._last_map: np.ndarray | None = None
         self.solves = 0
@@ -64,7 +77,7 @@ class ConfidenceMapper:
     def _solve(self, img: np.ndarray) -> np.ndarray:
         pattern = lattice_pattern(*img.shape)
         if self._solver is None or self._solver.pattern is not pattern:
-            self._solver = LaplacianSolver(pattern)
+            self._solver = GridCholesky(pattern) if self.solver == "grid" else LaplacianSolver(pattern)
         values, rhs = system_values(img, self.alpha, self.beta, self.gamma)
         self.solves += 1
         return assemble_map(self._solver.solve(values, rhs), img.shape)

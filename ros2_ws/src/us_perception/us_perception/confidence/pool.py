@@ -1,0 +1,104 @@
+"""Confidence maps of a frame stream on several worker processes: throughput that scales with cores.
+
+Each frame's map is one independent sparse solve (mapper.py explains why nothing can be reused
+between frames), and one CHOLMOD factorisation runs on one core. So the only way to use the
+second core of the target machine is to work on two frames at once: `ConfidenceMapPool` keeps a
+`ConfidenceMapper` in each of `workers` processes and hands each frame to a free one. Throughput
+is ~`workers` times that of one mapper (as long as there are free cores); the latency of one
+frame stays that of one solve. Maps are bit-identical to `ConfidenceMapper`'s.
+
+Processes, not threads: cvxopt holds the GIL while CHOLMOD factorises. They are started with
+"spawn" (a forked child of a process that runs DDS or torch threads can deadlock).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections import deque
+from collections.abc import Iterable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+
+import numpy as np
+
+from .image import check_image, check_parameters
+from .mapper import ConfidenceMapper
+
+_WORKER_MAPPER: ConfidenceMapper | None = None
+
+
+def _start_worker(alpha: float, beta: float, gamma: float, downsample: int, solver: str) -> None:
+    global _WORKER_MAPPER
+    _WORKER_MAPPER = ConfidenceMapper(alpha, beta, gamma, downsample=downsample, solver=solver)
+
+
+def _map_in_worker(image: np.ndarray) -> np.ndarray:
+    assert _WORKER_MAPPER is not None, "worker started without its mapper"
+    return _WORKER_MAPPER(image)
+
+
+class ConfidenceMapPool:
+    """Confidence maps (H, W) float64 in [0, 1] of frames, computed on `workers` processes.
+
+    `submit(image)` returns a Future; `map(frames)` yields the maps in frame order with up to
+    `workers` frames in flight; calling the pool maps one image and waits (thread-safe, so
+    `workers` threads calling it keep all workers busy). Use as a context manager or `close()`.
+    """
+
+    def __init__(
+        self,
+        alpha: float = 2.0,
+        beta: float = 90.0,
+        gamma: float = 0.05,
+        workers: int = 2,
+        downsample: int = 1,
+        solver: str = "auto",
+    ) -> None:
+        alpha, beta, gamma = check_parameters(alpha, beta, gamma)
+        if int(workers) != workers or workers < 1:
+            raise ValueError(f"workers must be an integer >= 1, got {workers}")
+        # The same checks (and the kernel build) here, not in the workers; they get the resolved solver.
+        self.solver = ConfidenceMapper(alpha, beta, gamma, downsample=downsample, solver=solver).solver
+        self.workers = int(workers)
+        self._executor: ProcessPoolExecutor | None = ProcessPoolExecutor(
+            max_workers=self.workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_start_worker,
+            initargs=(alpha, beta, gamma, int(downsample), self.solver),
+        )
+
+    def submit(self, image: np.ndarray) -> Future:
+        """Queue one frame; ValueError now (not in the Future) if it cannot give a map."""
+        if self._executor is None:
+            raise RuntimeError("the confidence map pool is closed")
+        img = check_image(image)
+        frame = np.asarray(image) if np.asarray(image).dtype == np.uint8 else img  # uint8 ships 8x smaller
+        try:
+            return self._executor.submit(_map_in_worker, frame)
+        except BrokenProcessPool as exc:
+            raise RuntimeError(f"a confidence map worker process died: {exc}") from exc
+
+    def __call__(self, image: np.ndarray) -> np.ndarray:
+        return self.submit(image).result()
+
+    def map(self, frames: Iterable[np.ndarray]) -> Iterator[np.ndarray]:
+        """Maps of `frames` in order, keeping up to `workers` frames in flight."""
+        in_flight: deque[Future] = deque()
+        for frame in frames:
+            in_flight.append(self.submit(frame))
+            if len(in_flight) >= self.workers:
+                yield in_flight.popleft().result()
+        while in_flight:
+            yield in_flight.popleft().result()
+
+    def close(self) -> None:
+        """Stop the worker processes (waits for frames already submitted)."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
+
+    def __enter__(self) -> ConfidenceMapPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
