@@ -8,7 +8,9 @@
  * variables (eliminated here) then its b boundary variables (eliminated by ancestors), sorted by
  * elimination order. Factorising f: F = assembled values + children's update matrices;
  * F11 = L11 L11^T, L21 = F21 L11^-T, update U = F22 - L21 L21^T goes on a stack for the parent.
- * In postorder the children's updates are exactly the top entries of that stack.
+ * In postorder the children's updates are exactly the top entries of that stack. The first s
+ * columns of F are factorised in place in the factor array, the trailing b x b block in a work
+ * buffer that is then pushed.
  *
  * BLAS / LAPACK come in as function pointers (scipy.linalg.cython_blas / cython_lapack, LP64
  * Fortran interface), so nothing is linked at build time. Small fronts use plain loops: a BLAS
@@ -35,64 +37,82 @@ void gc_set_blas(potrf_t potrf, trsm_t trsm, syrk_t syrk) {
     blas_syrk = syrk;
 }
 
-/* Partial factorisation of the m x m front F (lower triangle, leading dimension m). Returns 0 or
+/* Partial factorisation of one front held as two blocks: its first s columns P (m x s, leading
+ * dimension m; they become L11 over L21 in place) and the trailing block Q (b x b, leading
+ * dimension b; it becomes the update U = Q - L21 L21^T). Lower triangles only. Returns 0 or
  * 1 + the column of a non-positive pivot. */
-static int small_partial_cholesky(double *F, int m, int s) {
+static int small_partial_cholesky(double *P, double *Q, int m, int s) {
+    int b = m - s;
     for (int k = 0; k < s; ++k) {
-        double *col = F + (long)k * m;
+        double *col = P + (long)k * m;
         double d = col[k];
         if (!(d > 0.0)) return k + 1;
         d = __builtin_sqrt(d);
         col[k] = d;
         double inv = 1.0 / d;
         for (int i = k + 1; i < m; ++i) col[i] *= inv;
-        for (int j = k + 1; j < m; ++j) {
+        for (int j = k + 1; j < s; ++j) {
             double ljk = col[j];
             if (ljk == 0.0) continue;
-            double *cj = F + (long)j * m;
+            double *cj = P + (long)j * m;
             for (int i = j; i < m; ++i) cj[i] -= col[i] * ljk;
+        }
+        const double *tail = col + s;
+        for (int j = 0; j < b; ++j) {
+            double ljk = tail[j];
+            if (ljk == 0.0) continue;
+            double *cj = Q + (long)j * b;
+            for (int i = j; i < b; ++i) cj[i] -= tail[i] * ljk;
         }
     }
     return 0;
 }
 
-static int blas_partial_cholesky(double *F, int m, int s) {
+static int blas_partial_cholesky(double *P, double *Q, int m, int s) {
     int info = 0, b = m - s;
     const double one = 1.0, minus_one = -1.0;
-    blas_potrf("L", &s, F, &m, &info);
+    blas_potrf("L", &s, P, &m, &info);
     if (info != 0) return info;
     if (b > 0) {
-        blas_trsm("R", "L", "T", "N", &b, &s, &one, F, &m, F + s, &m);
-        blas_syrk("L", "N", &b, &s, &minus_one, F + s, &m, &one, F + s + (long)s * m, &m);
+        blas_trsm("R", "L", "T", "N", &b, &s, &one, P, &m, P + s, &m);
+        blas_syrk("L", "N", &b, &s, &minus_one, P + s, &m, &one, Q, &b);
     }
     return 0;
 }
 
 /* Numeric factorisation. Returns 0, or -(f + 1) if front f is not positive definite.
  *   values[]            lower-triangle values of A (CSC slot order of the pattern)
- *   sep[f], bnd[f]      separator / boundary sizes of front f
- *   asm_ptr, asm_slot, asm_pos: F[asm_pos[k]] = values[asm_slot[k]] for k in asm_ptr[f] .. asm_ptr[f+1]
- *   ext_ptr, ext_rel    positions in the parent front of front f's boundary variables
+ *   sep[f], bnd[f]      separator / boundary sizes of front f (m = s + b variables)
+ *   asm_ptr, asm_slot, asm_pos: for k in asm_ptr[f] .. asm_ptr[f+1], values[asm_slot[k]] goes to
+ *                       P[asm_pos[k]] if asm_pos[k] >= 0, else to Q[-1 - asm_pos[k]]
+ *   ext_ptr, ext_rel    positions (0 .. m_parent - 1) in the parent front of front f's boundary variables
  *   run_ptr, run_start, run_dst: the same as runs of consecutive positions (run_ptr[f] .. run_ptr[f+1]
  *                       indexes run_start, which ends with bnd[f]; run_dst has one entry fewer per front)
  *   n_children[f]       number of children of f
- *   factor_ptr[f]       offset of front f's m x s block (L11 over L21) in factor[]
- *   front, stack        work space: max m^2 doubles; peak stack size (computed in Python)
+ *   factor_ptr[f]       offset of front f's block P (L11 over L21 once factorised) in factor[]
+ *   trailing, stack     work space: max b^2 doubles; peak stack size (computed in Python)
  */
 int gc_factorise(int n_fronts, const double *values, const int *sep, const int *bnd, const int *asm_ptr,
                  const int *asm_slot, const int *asm_pos, const int *ext_ptr, const int *ext_rel,
                  const int *run_ptr, const int *run_start, const int *run_dst, const int *n_children,
-                 const long *factor_ptr, double *factor, double *front, double *stack, long *stack_offsets,
+                 const long *factor_ptr, double *factor, double *trailing, double *stack, long *stack_offsets,
                  int *stack_fronts) {
     long top = 0;     /* doubles used on the stack */
     int depth = 0;    /* updates on the stack */
     for (int f = 0; f < n_fronts; ++f) {
         int s = sep[f], b = bnd[f], m = s + b;
-        for (int j = 0; j < m; ++j) memset(front + (long)j * m + j, 0, sizeof(double) * (size_t)(m - j));
-        for (int k = asm_ptr[f]; k < asm_ptr[f + 1]; ++k) front[asm_pos[k]] += values[asm_slot[k]];
+        double *P = factor + factor_ptr[f], *Q = trailing;
+        for (int j = 0; j < s; ++j) memset(P + (long)j * m + j, 0, sizeof(double) * (size_t)(m - j));
+        for (int j = 0; j < b; ++j) memset(Q + (long)j * b + j, 0, sizeof(double) * (size_t)(b - j));
+        for (int k = asm_ptr[f]; k < asm_ptr[f + 1]; ++k) {
+            int pos = asm_pos[k];
+            if (pos >= 0) P[pos] += values[asm_slot[k]];
+            else Q[-1 - pos] += values[asm_slot[k]];
+        }
         /* extend-add the children's updates (the top n_children[f] stack entries). A child's
          * boundary lands in runs of consecutive parent positions: run r covers child rows
-         * run_start[r] .. run_start[r+1]-1, at parent rows from run_dst[r]. */
+         * run_start[r] .. run_start[r+1]-1, at parent rows from run_dst[r]. A parent column
+         * below s lies in P (rows 0 .. m-1), one from s on in Q (rows s .. m-1, shifted by s). */
         for (int c = 0; c < n_children[f]; ++c) {
             int child = stack_fronts[depth - 1 - c];
             const double *u = stack + stack_offsets[depth - 1 - c];
@@ -102,7 +122,8 @@ int gc_factorise(int n_fronts, const double *values, const int *sep, const int *
             int n_runs = run_ptr[child + 1] - run_ptr[child] - 1;
             int bc = bnd[child];
             for (int j = 0, r = 0; j < bc; ++j) {
-                double *dst = front + (long)rel[j] * m;
+                int col = rel[j];
+                double *dst = col < s ? P + (long)col * m : Q + (long)(col - s) * b - s;
                 const double *src = u + (long)j * bc;
                 while (start[r + 1] <= j) ++r;
                 for (int q = r; q < n_runs; ++q) {
@@ -116,13 +137,12 @@ int gc_factorise(int n_fronts, const double *values, const int *sep, const int *
             depth -= n_children[f];
             top = stack_offsets[depth];
         }
-        int info = (m <= SMALL_FRONT) ? small_partial_cholesky(front, m, s) : blas_partial_cholesky(front, m, s);
+        int info = (m <= SMALL_FRONT) ? small_partial_cholesky(P, Q, m, s) : blas_partial_cholesky(P, Q, m, s);
         if (info != 0) return -(f + 1);
-        memcpy(factor + factor_ptr[f], front, sizeof(double) * (size_t)m * (size_t)s);
         if (b > 0) {
             double *u = stack + top;
-            for (int j = 0; j < b; ++j) memcpy(u + (long)j * b + j, front + (long)(s + j) * m + s + j,
-                                               sizeof(double) * (size_t)(b - j));
+            for (int j = 0; j < b; ++j)
+                memcpy(u + (long)j * b + j, Q + (long)j * b + j, sizeof(double) * (size_t)(b - j));
             stack_offsets[depth] = top;
             stack_fronts[depth] = f;
             ++depth;

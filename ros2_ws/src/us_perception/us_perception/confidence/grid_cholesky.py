@@ -144,7 +144,7 @@ class GridCholesky:
         self._vars = np.concatenate(variables).astype(np.int32)
         self._factor_ptr = np.concatenate([[0], np.cumsum(size * sep)]).astype(np.int64)
         self._factor = np.empty(int(self._factor_ptr[-1]))
-        self._front = np.empty(int(size.max()) ** 2)
+        self._trailing = np.empty(max(int(self._bnd.max()), 1) ** 2)
         self._work = np.empty(int(size.max()))
         self._assembly(pattern, owner, elimination, variables, size)
         self._extend_add(fronts, elimination, variables)
@@ -152,7 +152,7 @@ class GridCholesky:
 
     def _assembly(self, pattern: LatticePattern, owner: np.ndarray, elimination: np.ndarray,
                   variables: list[np.ndarray], size: np.ndarray) -> None:
-        """Front and in-front position (column-major, lower triangle) of every CSC value slot."""
+        """Front and in-front position (column-major, lower triangle, see gc_factorise) of every CSC value slot."""
         i, j = pattern.rows, pattern.cols
         front = np.minimum(owner[i], owner[j])  # the front that eliminates the first of the two
         slots = np.argsort(front, kind="stable")
@@ -163,7 +163,11 @@ class GridCholesky:
             keys = elimination[variables[f]]  # ascending: separator first, boundary sorted
             pi = np.searchsorted(keys, elimination[i[ks]])
             pj = np.searchsorted(keys, elimination[j[ks]])
-            positions[bounds[f] : bounds[f + 1]] = np.maximum(pi, pj) + np.minimum(pi, pj) * size[f]
+            row, col = np.maximum(pi, pj), np.minimum(pi, pj)
+            s, b = int(self._sep[f]), int(self._bnd[f])
+            # column < s: block P (m x s); else block Q (b x b), encoded as -1 - index
+            positions[bounds[f] : bounds[f + 1]] = np.where(
+                col < s, row + col * size[f], -1 - ((row - s) + (col - s) * b))
         self._asm_ptr = bounds.astype(np.int32)
         self._asm_slot = slots.astype(np.int32)
         self._asm_pos = positions.astype(np.int32)
@@ -215,7 +219,7 @@ class GridCholesky:
             raise ValueError(f"expected {self.pattern.rows.size} matrix values, got shape {vals.shape}")
         status = self._lib.gc_factorise(
             self._n_fronts, vals, self._sep, self._bnd, self._asm_ptr, self._asm_slot, self._asm_pos,
-            self._ext_ptr, self._ext_rel, self._run_ptr, self._run_start, self._run_dst, self._n_children, self._factor_ptr, self._factor, self._front,
+            self._ext_ptr, self._ext_rel, self._run_ptr, self._run_start, self._run_dst, self._n_children, self._factor_ptr, self._factor, self._trailing,
             self._stack, self._stack_offsets, self._stack_fronts)
         self._factorised = status == 0
         if status != 0:

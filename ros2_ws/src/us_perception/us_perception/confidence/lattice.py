@@ -51,14 +51,22 @@ def edge_weights(
     normalises together with the zero diagonal entries of its Laplacian, so the minimum is 0 and
     min-max reduces to s / (max(s) + eps)).
     """
-    families = edge_differences(image)
-    first_max = max((float(f.max()) for f in families if f.size), default=0.0)
-    scaled = [f / (first_max + EPS) for f in families]
-    for k in (1, 2, 3):
-        scaled[k] += gamma
-    second_max = max([0.0] + [float(f.max()) for f in scaled if f.size])
-    denom = second_max + EPS
-    return tuple(np.exp(-beta * (f / denom)) + WEIGHT_FLOOR for f in scaled)  # type: ignore[return-value]
+    h, w = image.shape
+    sizes = ((h - 1) * w, (h - 1) * (w - 1), (h - 1) * (w - 1), h * (w - 1))
+    shapes = ((h - 1, w), (h - 1, w - 1), (h - 1, w - 1), (h, w - 1))
+    flat = np.empty(sum(sizes))  # the four families back to back, worked on in place
+    bounds = np.cumsum((0,) + sizes)
+    views = [flat[bounds[k] : bounds[k + 1]].reshape(shapes[k]) for k in range(4)]
+    for view, diff in zip(views, edge_differences(image)):
+        view[...] = diff
+    first_max = float(flat.max()) if flat.size else 0.0
+    flat /= first_max + EPS
+    flat[bounds[1] :] += gamma  # diagonal, anti-diagonal and horizontal edges
+    second_max = max(0.0, float(flat.max())) if flat.size else 0.0
+    flat *= -beta / (second_max + EPS)
+    np.exp(flat, out=flat)
+    flat += WEIGHT_FLOOR
+    return tuple(views)  # type: ignore[return-value]
 
 
 def weighted_degree(weights: tuple[np.ndarray, ...], shape: tuple[int, int]) -> np.ndarray:
