@@ -1,9 +1,12 @@
-"""Confidence map speed and accuracy: MONAI's reference, our exact mode, our fast (stream) mode.
+"""Confidence map speed and accuracy: MONAI's reference, our exact mode, our fast (stream) modes.
 
 All methods run on the same synthetic stream of a moving probe (speckle, depth attenuation, a
 moving anechoic blob, episodes of lost contact at the image edges; us_perception.synthetic_bmode),
 one after the other in this process, so the ratios compare like with like on this machine at
-this moment (the machine is shared: the load average is printed with the table).
+this moment (the machine is shared: the load average is printed with the table). The fast mode
+is timed with each solver (the lattice multifrontal Cholesky "grid" and CHOLMOD), and as a
+ConfidenceMapPool of 2 worker processes, whose figure is throughput: wall time of the whole
+stream / frames, with 2 frames in flight.
 
 A second table records why the fast mode refactorises every frame: preconditioned CG warm-started
 from the previous frame's map, with the previous frame's exact Cholesky factor as preconditioner,
@@ -23,7 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 from monai.data.ultrasound_confidence_map import UltrasoundConfidenceMap
 
-from us_perception import ConfidenceMapper, confidence_map
+from us_perception import ConfidenceMapPool, ConfidenceMapper, confidence_map
 from us_perception.confidence.exact import system_values
 from us_perception.confidence.lattice import lattice_pattern
 from us_perception.confidence.solver import LaplacianSolver
@@ -90,11 +93,23 @@ def main() -> None:
     monai_maps, monai_s = timed(monai, frames[:n_monai])
     exact_maps, exact_s = timed(confidence_map, frames)
     rows = [("MONAI UltrasoundConfidenceMap (spsolve)", monai_s, monai_maps)]
-    rows.append(("exact: confidence_map (stateless)", exact_s, exact_maps))
-    for downsample in (1, 2, 4):
+    rows.append(("exact: confidence_map (stateless, CHOLMOD)", exact_s, exact_maps))
+    for solver in ("grid", "cholmod"):
+        mapper = ConfidenceMapper(solver=solver)
+        mapper(frames[0] + 1)  # builds the solver for this shape (once per stream), not timed
+        maps, seconds = timed(mapper, frames)
+        rows.append((f"fast: ConfidenceMapper(solver='{solver}')", seconds, maps))
+    for workers in (2,):
+        with ConfidenceMapPool(workers=workers, image_shape=frames[0].shape) as pool:
+            list(pool.map([frames[0] + 1] * workers))  # worker start-up and solver set-up, not timed
+            start = time.perf_counter()
+            maps = list(pool.map(frames))
+            wall = time.perf_counter() - start
+        rows.append((f"fast: ConfidenceMapPool(workers={workers}), throughput", np.full(len(frames), wall / len(frames)),
+                     maps))
+    for downsample in (2, 4):
         maps, seconds = timed(ConfidenceMapper(downsample=downsample), frames)
-        name = "fast: ConfidenceMapper()" if downsample == 1 else f"fast: ConfidenceMapper(downsample={downsample})"
-        rows.append((name, seconds, maps))
+        rows.append((f"fast: ConfidenceMapper(downsample={downsample})", seconds, maps))
     load_after = os.getloadavg()[0]
 
     monai_ms = 1e3 * monai_s.mean()

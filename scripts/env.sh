@@ -11,6 +11,8 @@ export US_SCAN_ROOT="$_us_root"
 export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 export PYTHONDONTWRITEBYTECODE=1
+# Compiled C kernels (the confidence map's Cholesky, built on first use) stay inside the checkout.
+export US_PERCEPTION_CACHE=${US_PERCEPTION_CACHE:-$_us_root/.cache/us_perception}
 unset _us_root _us_nounset
 # Small dense matrices everywhere (ProMP, IK): threaded OpenBLAS only adds contention on 2 cores.
 export OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1}

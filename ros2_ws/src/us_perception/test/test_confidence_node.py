@@ -24,7 +24,7 @@ from std_msgs.msg import Float32MultiArray  # noqa: E402
 from usscan_tools.orchestrator import Graph, NodeSpec  # noqa: E402
 
 from us_perception import confidence_map, confidence_moment  # noqa: E402
-from us_perception.confidence_node import MapperSettings, confidence_msg, image_from_msg  # noqa: E402
+from us_perception.confidence_node import MapperSettings, close_mapper, confidence_msg, image_from_msg  # noqa: E402
 from us_perception.synthetic_bmode import StreamSpec, bmode_stream  # noqa: E402
 
 WAIT_S = 60.0  # generous upper bound for discovery and the first frame on a loaded machine
@@ -128,8 +128,15 @@ def test_settings_build_the_requested_mode_and_reject_bad_ones(frames: list[np.n
     exact = MapperSettings(2.0, 90.0, 0.05, "exact", 1).build()
     fast = MapperSettings(2.0, 90.0, 0.05, "fast", 1).build()
     assert np.abs(exact(frames[0]) - fast(frames[0])).max() <= 1e-10
+    pooled = MapperSettings(2.0, 90.0, 0.05, "fast", 1, solver="cholmod", workers=2).build()
+    try:
+        assert np.abs(pooled(frames[0]) - exact(frames[0])).max() <= 1e-10
+    finally:
+        close_mapper(pooled)
+    with pytest.raises(RuntimeError, match="closed"):
+        pooled(frames[0])
     for bad in (MapperSettings(2.0, 90.0, 0.05, "quick", 1), MapperSettings(2.0, 0.0, 0.05, "exact", 1),
-                MapperSettings(2.0, 90.0, 0.05, "fast", 0)):
+                MapperSettings(2.0, 90.0, 0.05, "fast", 0), MapperSettings(2.0, 90.0, 0.05, "fast", 1, solver="lu")):
         with pytest.raises(ValueError):
             bad.build()
 
@@ -172,3 +179,30 @@ def test_node_answers_and_survives_bad_frames(tmp_path, frames: list[np.ndarray]
             probe.close()
     log = (tmp_path / "confidence_node.log").read_text()
     assert "dropped a bad /us/image frame" in log and "encoding 'rgb8'" in log
+
+
+@pytest.mark.ros
+def test_node_with_two_worker_processes_publishes_exact_maps_in_stamp_order(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(20 + (os.getpid() + 40) % 80))
+    stream = list(bmode_stream(12, StreamSpec(height=96, width=80, seed=10)))
+    spec = NodeSpec("us_perception", "confidence_node", params_files=["config/confidence.yaml"],
+                    parameters={"workers": 2})
+    with Graph([spec], tmp_path) as graph:
+        probe = TopicProbe()
+        order: list[int] = []
+        probe.node.create_subscription(Image, "/us/confidence", lambda m: order.append(m.header.stamp.sec),
+                                       qos_profile_sensor_data)
+        try:
+            probe.spin_until(lambda: probe.pub.get_subscription_count() > 0, "the node's /us/image subscription")
+            probe.send_until_answered(image_msg(stream[0], sec=100))  # the workers are up
+            for k, frame in enumerate(stream[1:], start=101):  # a burst: frames overlap in the two workers
+                probe.pub.publish(image_msg(frame, sec=k))
+                probe.executor.spin_once(timeout_sec=0.01)
+            probe.spin_until(lambda: 100 + len(stream) - 1 in probe.maps, "the map of the last frame of the burst")
+            graph.check()
+        finally:
+            probe.close()
+    assert order == sorted(order)  # never published backwards
+    for sec, msg in probe.maps.items():
+        assert np.abs(map_of(msg) - confidence_map(stream[sec - 100])).max() <= 1e-6
+    assert "workers" in (tmp_path / "confidence_node.log").read_text()

@@ -7,15 +7,19 @@ A thin rclpy wrapper around `us_perception.ConfidenceMapper` / `confidence_map` 
 - publishes ``/us/confidence`` (32FC1 map in [0, 1], the image's header; sensor-data QoS) and
   ``/us/confidence_moment`` (std_msgs/Float32MultiArray, one dimension labelled
   ``moment,moment_normalised,mean_confidence``, data in that order; reliable, depth 10);
-- the solve runs on a worker thread that always takes the newest frame: frames that arrive while
-  it is busy replace each other (no backlog), and the executor keeps handling messages and
-  parameter requests meanwhile;
+- the solve runs on worker threads that always take the newest frame: frames that arrive while
+  they are busy replace each other (no backlog), and the executor keeps handling messages and
+  parameter requests meanwhile. With ``workers`` = 1 one thread solves in this process; with
+  ``workers`` = N > 1 (fast mode) N threads feed a ConfidenceMapPool of N processes, so N frames
+  are solved at once (throughput x N on free cores, latency unchanged); a map older than one
+  already published is dropped, so /us/confidence stamps only increase;
 - a bad frame (wrong encoding, step or data size, empty or too small, NaN / inf in a 32FC1 image)
   is dropped with a throttled error; the node keeps running.
 
 Parameters (config/confidence.yaml): ``alpha``, ``beta``, ``gamma`` (Karamalis random walk),
 ``mode`` (``fast``: state kept between frames; ``exact``: stateless reference computation),
-``downsample`` (fast mode only; 1 = exact resolution).
+``downsample`` (fast mode only; 1 = exact resolution), ``solver`` (fast mode: ``auto``, ``grid``
+or ``cholmod``, see us_perception.confidence.mapper), ``workers`` (read-only: fixed at start-up).
 """
 
 from __future__ import annotations
@@ -34,8 +38,9 @@ from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, MultiArrayLayout
 
-from .confidence import ConfidenceMapper, confidence_map
+from .confidence import ConfidenceMapPool, ConfidenceMapper, confidence_map
 from .confidence.image import check_parameters
+from .confidence.mapper import SOLVERS
 from .confidence_moment import MOMENT_ORDER, confidence_moment
 
 MODES = ("fast", "exact")
@@ -87,15 +92,29 @@ class MapperSettings:
     gamma: float
     mode: str
     downsample: int
+    solver: str = "auto"
+    workers: int = 1
 
     def build(self) -> Callable[[np.ndarray], np.ndarray]:
-        """The image -> map callable for these settings (ValueError if they are invalid)."""
+        """The image -> map callable for these settings (ValueError if they are invalid).
+
+        Thread-safe when workers > 1 (a ConfidenceMapPool); close it with `close_mapper`.
+        """
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got '{self.mode}'")
         if self.mode == "exact":
             check_parameters(self.alpha, self.beta, self.gamma)
             return lambda image: confidence_map(image, self.alpha, self.beta, self.gamma)
-        return ConfidenceMapper(self.alpha, self.beta, self.gamma, downsample=self.downsample)
+        if self.workers > 1:
+            return ConfidenceMapPool(self.alpha, self.beta, self.gamma, workers=self.workers,
+                                     downsample=self.downsample, solver=self.solver)
+        return ConfidenceMapper(self.alpha, self.beta, self.gamma, downsample=self.downsample, solver=self.solver)
+
+
+def close_mapper(compute: Callable[[np.ndarray], np.ndarray]) -> None:
+    """Stop the worker processes of a pooled mapper (nothing to do for the others)."""
+    if isinstance(compute, ConfidenceMapPool):
+        compute.close()
 
 
 def _float_param(text: str, lo: float, hi: float) -> ParameterDescriptor:
@@ -118,6 +137,12 @@ class ConfidenceNode(Node):
         p("downsample", 1, ParameterDescriptor(
             description="fast mode: solve on the image shrunk by this factor (1 = exact resolution)",
             integer_range=[IntegerRange(from_value=1, to_value=8, step=1)]))
+        p("solver", "auto", ParameterDescriptor(
+            description="fast mode solver: auto (grid if its C kernel builds, else cholmod) | grid | cholmod",
+            additional_constraints="one of: " + ", ".join(SOLVERS)))
+        p("workers", 1, ParameterDescriptor(
+            description="fast mode: frames solved at once, each in its own process (1 = in this process)",
+            read_only=True, integer_range=[IntegerRange(from_value=1, to_value=8, step=1)]))
         self._lock = threading.Lock()
         self._settings = self._read_settings({})
         self._compute = self._settings.build()
@@ -125,6 +150,7 @@ class ConfidenceNode(Node):
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._dropped = 0
+        self._last_published: tuple[int, int] | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         sensor_in = QoSProfile(depth=1, reliability=qos_profile_sensor_data.reliability,
@@ -133,8 +159,10 @@ class ConfidenceNode(Node):
         self._conf_pub = self.create_publisher(Image, "/us/confidence", qos_profile_sensor_data)
         self._moment_pub = self.create_publisher(Float32MultiArray, "/us/confidence_moment", 10)
         self.create_subscription(Image, "/us/image", self._on_image, sensor_in)
-        self._worker = threading.Thread(target=self._work, name="confidence_worker", daemon=True)
-        self._worker.start()
+        self._workers = [threading.Thread(target=self._work, name=f"confidence_worker_{k}", daemon=True)
+                         for k in range(self._settings.workers)]
+        for worker in self._workers:
+            worker.start()
         self.get_logger().info(f"confidence map of /us/image: {self._settings}")
 
     def _read_settings(self, overrides: dict[str, object]) -> MapperSettings:
@@ -142,16 +170,18 @@ class ConfidenceNode(Node):
             return overrides[name] if name in overrides else self.get_parameter(name).value
 
         return MapperSettings(alpha=float(value("alpha")), beta=float(value("beta")), gamma=float(value("gamma")),
-                              mode=str(value("mode")), downsample=int(value("downsample")))
+                              mode=str(value("mode")), downsample=int(value("downsample")),
+                              solver=str(value("solver")), workers=int(value("workers")))
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         settings = self._read_settings({param.name: param.value for param in params})
         try:
             compute = settings.build()
-        except ValueError as exc:
+        except (ValueError, RuntimeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         with self._lock:
-            self._settings, self._compute = settings, compute
+            old, self._settings, self._compute = self._compute, settings, compute
+        close_mapper(old)  # frames already being solved on it finish first
         return SetParametersResult(successful=True)
 
     def _on_image(self, msg: Image) -> None:
@@ -183,13 +213,21 @@ class ConfidenceNode(Node):
             self.get_logger().error(f"confidence map failed on a frame ({self._dropped} dropped so far): {exc!r}",
                                     throttle_duration_sec=ERROR_THROTTLE_S)
             return
-        self._conf_pub.publish(confidence_msg(conf, msg.header))
-        self._moment_pub.publish(moment_msg(confidence_moment(conf).as_array()))
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        conf_msg, moment = confidence_msg(conf, msg.header), moment_msg(confidence_moment(conf).as_array())
+        with self._lock:  # with several workers a later frame can finish first: never publish backwards
+            if self._last_published is not None and stamp < self._last_published:
+                return
+            self._last_published = stamp
+            self._conf_pub.publish(conf_msg)
+            self._moment_pub.publish(moment)
 
     def destroy_node(self) -> None:
         self._stop.set()
         self._wake.set()
-        self._worker.join(timeout=5.0)
+        for worker in self._workers:
+            worker.join(timeout=5.0)
+        close_mapper(self._compute)
         super().destroy_node()
 
 

@@ -27,9 +27,13 @@ from .mapper import ConfidenceMapper
 _WORKER_MAPPER: ConfidenceMapper | None = None
 
 
-def _start_worker(alpha: float, beta: float, gamma: float, downsample: int, solver: str) -> None:
+def _start_worker(
+    alpha: float, beta: float, gamma: float, downsample: int, solver: str, image_shape: tuple[int, int] | None
+) -> None:
     global _WORKER_MAPPER
     _WORKER_MAPPER = ConfidenceMapper(alpha, beta, gamma, downsample=downsample, solver=solver)
+    if image_shape is not None:
+        _WORKER_MAPPER(np.zeros(image_shape))  # builds the solver for this shape now, not on the first frame
 
 
 def _map_in_worker(image: np.ndarray) -> np.ndarray:
@@ -43,6 +47,8 @@ class ConfidenceMapPool:
     `submit(image)` returns a Future; `map(frames)` yields the maps in frame order with up to
     `workers` frames in flight; calling the pool maps one image and waits (thread-safe, so
     `workers` threads calling it keep all workers busy). Use as a context manager or `close()`.
+    `image_shape` (H, W), if known, has each worker build its solver for that shape as it starts
+    (about a second at 256 x 256 for the grid solver) instead of on its first frame.
     """
 
     def __init__(
@@ -53,6 +59,7 @@ class ConfidenceMapPool:
         workers: int = 2,
         downsample: int = 1,
         solver: str = "auto",
+        image_shape: tuple[int, int] | None = None,
     ) -> None:
         alpha, beta, gamma = check_parameters(alpha, beta, gamma)
         if int(workers) != workers or workers < 1:
@@ -60,11 +67,14 @@ class ConfidenceMapPool:
         # The same checks (and the kernel build) here, not in the workers; they get the resolved solver.
         self.solver = ConfidenceMapper(alpha, beta, gamma, downsample=downsample, solver=solver).solver
         self.workers = int(workers)
+        if image_shape is not None:
+            check_image(np.zeros(image_shape))
+            image_shape = (int(image_shape[0]), int(image_shape[1]))
         self._executor: ProcessPoolExecutor | None = ProcessPoolExecutor(
             max_workers=self.workers,
             mp_context=multiprocessing.get_context("spawn"),
             initializer=_start_worker,
-            initargs=(alpha, beta, gamma, int(downsample), self.solver),
+            initargs=(alpha, beta, gamma, int(downsample), self.solver, image_shape),
         )
 
     def submit(self, image: np.ndarray) -> Future:

@@ -1,0 +1,125 @@
+"""The fast mode's solvers: the lattice multifrontal Cholesky (C kernel) against CHOLMOD, and the pool."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from us_perception import ConfidenceMapPool, ConfidenceMapper, confidence_map
+from us_perception.confidence import grid_cholesky
+from us_perception.confidence.exact import system_values
+from us_perception.confidence.grid_cholesky import GridCholesky, KernelUnavailable, kernel_available
+from us_perception.confidence.lattice import lattice_pattern
+from us_perception.confidence.solver import LaplacianSolver
+from us_perception.synthetic_bmode import StreamSpec, bmode_stream
+
+pytestmark = pytest.mark.skipif(not kernel_available(), reason="no C compiler for the grid Cholesky kernel")
+
+
+def _system(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return system_values(image.astype(np.float64), 2.0, 90.0, 0.05)
+
+
+@pytest.mark.parametrize("shape", [(3, 1), (3, 6), (4, 1), (7, 4), (40, 33), (61, 128), (130, 97)])
+def test_grid_cholesky_equals_cholmod_on_speckle(shape: tuple[int, int]) -> None:
+    rng = np.random.default_rng(shape[0] * 1000 + shape[1])
+    image = rng.random(shape) * 255.0
+    values, rhs = _system(image)
+    pattern = lattice_pattern(*shape)
+    ours = GridCholesky(pattern).solve(values, rhs)
+    reference = LaplacianSolver(pattern).solve(values, rhs)
+    assert np.abs(ours - reference).max() <= 1e-9
+
+
+@pytest.mark.parametrize("leaf_size", [1, 4, 64])
+def test_grid_cholesky_is_exact_for_any_leaf_size(leaf_size: int) -> None:
+    frame = next(iter(bmode_stream(1, StreamSpec(height=64, width=72, seed=4))))
+    values, rhs = _system(frame)
+    pattern = lattice_pattern(64, 72)
+    ours = GridCholesky(pattern, leaf_size=leaf_size).solve(values, rhs)
+    assert np.abs(ours - LaplacianSolver(pattern).solve(values, rhs)).max() <= 1e-9
+
+
+def test_grid_cholesky_refactorises_frame_after_frame() -> None:
+    pattern = lattice_pattern(96, 96)
+    solver = GridCholesky(pattern)
+    for frame in bmode_stream(4, StreamSpec(height=96, width=96, seed=8)):
+        values, rhs = _system(frame)
+        assert np.abs(solver.solve(values, rhs) - LaplacianSolver(pattern).solve(values, rhs)).max() <= 1e-9
+
+
+def test_grid_cholesky_rejects_bad_input_and_keeps_no_stale_factor() -> None:
+    pattern = lattice_pattern(12, 10)
+    solver = GridCholesky(pattern)
+    values, rhs = _system(np.arange(120.0).reshape(12, 10))
+    with pytest.raises(RuntimeError):
+        solver.apply_inverse(rhs)  # nothing factorised yet
+    with pytest.raises(ValueError):
+        solver.factorise(values[:-1])
+    solver.factorise(values)
+    with pytest.raises(ValueError):
+        solver.apply_inverse(rhs[:-3])
+    not_definite = values.copy()
+    not_definite[pattern.diag_slot] = -1.0
+    with pytest.raises(ValueError, match="not positive definite"):
+        solver.factorise(not_definite)
+    with pytest.raises(RuntimeError):
+        solver.apply_inverse(rhs)  # the failed factorisation does not leave the old factor usable
+
+
+def test_kernel_build_reports_a_missing_compiler(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    with pytest.raises(KernelUnavailable, match="no C compiler"):
+        grid_cholesky._compile(tmp_path / "kernel.so")
+    assert not list(tmp_path.glob("*.so"))
+
+
+def test_kernel_builds_into_the_cache_directory(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("US_PERCEPTION_CACHE", str(tmp_path / "cache"))
+    target = grid_cholesky.cache_dir() / "kernel.so"
+    grid_cholesky._compile(target)
+    assert target.is_file() and [p.name for p in target.parent.iterdir()] == ["kernel.so"]  # no temp file left
+
+
+def test_mapper_solvers_give_the_same_map_and_bad_names_are_refused() -> None:
+    frames = list(bmode_stream(3, StreamSpec(height=80, width=64, seed=5)))
+    grid, cholmod = ConfidenceMapper(solver="grid"), ConfidenceMapper(solver="cholmod")
+    assert (grid.solver, cholmod.solver, ConfidenceMapper().solver) == ("grid", "cholmod", "grid")
+    for frame in frames:
+        assert np.abs(grid(frame) - cholmod(frame)).max() <= 1e-10
+        assert np.abs(grid(frame) - confidence_map(frame)).max() <= 1e-10
+    with pytest.raises(ValueError):
+        ConfidenceMapper(solver="superlu")
+
+
+def test_pool_maps_a_stream_in_order_exactly_like_one_mapper() -> None:
+    frames = list(bmode_stream(7, StreamSpec(height=64, width=64, seed=6)))
+    expected = [ConfidenceMapper()(frame) for frame in frames]
+    with ConfidenceMapPool(workers=2) as pool:
+        assert pool.solver == "grid"
+        maps = list(pool.map(frames))
+        single = pool(frames[3])
+        floats = pool.submit(frames[2].astype(np.float32)).result()
+    assert len(maps) == len(frames)
+    for got, want in zip(maps, expected):
+        assert np.array_equal(got, want)
+    assert np.array_equal(single, expected[3])
+    assert np.abs(floats - expected[2]).max() <= 1e-10
+
+
+def test_pool_refuses_bad_frames_and_settings_in_the_caller() -> None:
+    with pytest.raises(ValueError):
+        ConfidenceMapPool(workers=0)
+    with pytest.raises(ValueError):
+        ConfidenceMapPool(beta=-1.0)
+    pool = ConfidenceMapPool(workers=1)
+    with pytest.raises(ValueError):
+        pool.submit(np.zeros((2, 5)))  # too few rows: refused here, not in a worker
+    nan = np.ones((8, 8))
+    nan[3, 3] = np.nan
+    with pytest.raises(ValueError):
+        pool.submit(nan)
+    assert pool(np.full((8, 8), 7, np.uint8)).shape == (8, 8)  # still works after refusals
+    pool.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        pool.submit(np.zeros((8, 8)))
