@@ -96,7 +96,7 @@ def test_pool_maps_a_stream_in_order_exactly_like_one_mapper() -> None:
     frames = list(bmode_stream(7, StreamSpec(height=64, width=64, seed=6)))
     expected = [ConfidenceMapper()(frame) for frame in frames]
     with ConfidenceMapPool(workers=2) as pool:
-        assert pool.solver == "grid"
+        assert (pool.solver, pool.backend) == ("grid", "thread")
         maps = list(pool.map(frames))
         single = pool(frames[3])
         floats = pool.submit(frames[2].astype(np.float32)).result()
@@ -107,11 +107,22 @@ def test_pool_maps_a_stream_in_order_exactly_like_one_mapper() -> None:
     assert np.abs(floats - expected[2]).max() <= 1e-10
 
 
+def test_cholmod_pool_runs_on_processes_and_gives_the_same_maps() -> None:
+    frames = list(bmode_stream(4, StreamSpec(height=48, width=40, seed=7)))
+    with ConfidenceMapPool(workers=2, solver="cholmod", image_shape=(48, 40)) as pool:
+        assert pool.backend == "process"
+        maps = list(pool.map(frames))
+    for got, frame in zip(maps, frames):
+        assert np.abs(got - confidence_map(frame)).max() <= 1e-10
+
+
 def test_pool_refuses_bad_frames_and_settings_in_the_caller() -> None:
     with pytest.raises(ValueError):
         ConfidenceMapPool(workers=0)
     with pytest.raises(ValueError):
         ConfidenceMapPool(beta=-1.0)
+    with pytest.raises(ValueError):
+        ConfidenceMapPool(image_shape=(2, 8))
     pool = ConfidenceMapPool(workers=1)
     with pytest.raises(ValueError):
         pool.submit(np.zeros((2, 5)))  # too few rows: refused here, not in a worker

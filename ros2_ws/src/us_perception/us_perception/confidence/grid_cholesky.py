@@ -219,8 +219,8 @@ class GridCholesky:
             raise ValueError(f"expected {self.pattern.rows.size} matrix values, got shape {vals.shape}")
         status = self._lib.gc_factorise(
             self._n_fronts, vals, self._sep, self._bnd, self._asm_ptr, self._asm_slot, self._asm_pos,
-            self._ext_ptr, self._ext_rel, self._run_ptr, self._run_start, self._run_dst, self._n_children, self._factor_ptr, self._factor, self._trailing,
-            self._stack, self._stack_offsets, self._stack_fronts)
+            self._ext_ptr, self._ext_rel, self._run_ptr, self._run_start, self._run_dst, self._n_children,
+            self._factor_ptr, self._factor, self._trailing, self._stack, self._stack_offsets, self._stack_fronts)
         self._factorised = status == 0
         if status != 0:
             raise ValueError(f"confidence-map matrix is not positive definite (front {-status - 1})")

@@ -66,7 +66,8 @@ class ConfidenceMapper:
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         img = check_image(image)
-        if self._last_input is not None and self._last_input.shape == img.shape and np.array_equal(self._last_input, img):
+        last = self._last_input
+        if last is not None and last.shape == img.shape and np.array_equal(last, img):
             self.reuses += 1
             return self._last_map.copy()  # type: ignore[union-attr]
         result = self._solve(img) if self.downsample == 1 else self._downsampled(img)

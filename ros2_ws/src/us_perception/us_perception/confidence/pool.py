@@ -1,22 +1,25 @@
-"""Confidence maps of a frame stream on several worker processes: throughput that scales with cores.
+"""Confidence maps of a frame stream on several workers: throughput that scales with cores.
 
 Each frame's map is one independent sparse solve (mapper.py explains why nothing can be reused
-between frames), and one CHOLMOD factorisation runs on one core. So the only way to use the
-second core of the target machine is to work on two frames at once: `ConfidenceMapPool` keeps a
-`ConfidenceMapper` in each of `workers` processes and hands each frame to a free one. Throughput
-is ~`workers` times that of one mapper (as long as there are free cores); the latency of one
-frame stays that of one solve. Maps are bit-identical to `ConfidenceMapper`'s.
+between frames), and one factorisation runs on one core. So the way to use the second core of
+the target machine is to work on two frames at once: `ConfidenceMapPool` keeps a
+`ConfidenceMapper` in each of `workers` workers and hands each frame to a free one. Throughput is
+~`workers` times that of one mapper (as long as there are free cores); the latency of one frame
+stays that of one solve. Maps are bit-identical to `ConfidenceMapper`'s.
 
-Processes, not threads: cvxopt holds the GIL while CHOLMOD factorises. They are started with
-"spawn" (a forked child of a process that runs DDS or torch threads can deadlock).
+The workers are threads when the solver is "grid": its C kernel runs without the GIL (ctypes
+releases it), as do numpy's large array operations. With "cholmod" they are processes, since
+cvxopt holds the GIL while CHOLMOD factorises; those are started with "spawn" (a forked child of
+a process that runs DDS or torch threads can deadlock).
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import threading
 from collections import deque
 from collections.abc import Iterable, Iterator
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
@@ -24,25 +27,23 @@ import numpy as np
 from .image import check_image, check_parameters
 from .mapper import ConfidenceMapper
 
-_WORKER_MAPPER: ConfidenceMapper | None = None
+_WORKER = threading.local()  # .mapper: the worker's own ConfidenceMapper (one per thread / process)
 
 
 def _start_worker(
     alpha: float, beta: float, gamma: float, downsample: int, solver: str, image_shape: tuple[int, int] | None
 ) -> None:
-    global _WORKER_MAPPER
-    _WORKER_MAPPER = ConfidenceMapper(alpha, beta, gamma, downsample=downsample, solver=solver)
+    _WORKER.mapper = ConfidenceMapper(alpha, beta, gamma, downsample=downsample, solver=solver)
     if image_shape is not None:
-        _WORKER_MAPPER(np.zeros(image_shape))  # builds the solver for this shape now, not on the first frame
+        _WORKER.mapper(np.zeros(image_shape))  # builds the solver for this shape now, not on the first frame
 
 
 def _map_in_worker(image: np.ndarray) -> np.ndarray:
-    assert _WORKER_MAPPER is not None, "worker started without its mapper"
-    return _WORKER_MAPPER(image)
+    return _WORKER.mapper(image)
 
 
 class ConfidenceMapPool:
-    """Confidence maps (H, W) float64 in [0, 1] of frames, computed on `workers` processes.
+    """Confidence maps (H, W) float64 in [0, 1] of frames, computed on `workers` threads or processes.
 
     `submit(image)` returns a Future; `map(frames)` yields the maps in frame order with up to
     `workers` frames in flight; calling the pool maps one image and waits (thread-safe, so
@@ -70,12 +71,14 @@ class ConfidenceMapPool:
         if image_shape is not None:
             check_image(np.zeros(image_shape))
             image_shape = (int(image_shape[0]), int(image_shape[1]))
-        self._executor: ProcessPoolExecutor | None = ProcessPoolExecutor(
-            max_workers=self.workers,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=_start_worker,
-            initargs=(alpha, beta, gamma, int(downsample), self.solver, image_shape),
-        )
+        initargs = (alpha, beta, gamma, int(downsample), self.solver, image_shape)
+        self.backend = "thread" if self.solver == "grid" else "process"
+        self._executor: Executor | None
+        if self.backend == "thread":
+            self._executor = ThreadPoolExecutor(self.workers, "confidence_map", _start_worker, initargs)
+        else:
+            self._executor = ProcessPoolExecutor(self.workers, multiprocessing.get_context("spawn"), _start_worker,
+                                                 initargs)
 
     def submit(self, image: np.ndarray) -> Future:
         """Queue one frame; ValueError now (not in the Future) if it cannot give a map."""
@@ -83,6 +86,8 @@ class ConfidenceMapPool:
             raise RuntimeError("the confidence map pool is closed")
         img = check_image(image)
         frame = np.asarray(image) if np.asarray(image).dtype == np.uint8 else img  # uint8 ships 8x smaller
+        if self.backend == "thread":
+            frame = frame.copy()  # the caller may reuse its buffer while the worker reads it
         try:
             return self._executor.submit(_map_in_worker, frame)
         except BrokenProcessPool as exc:

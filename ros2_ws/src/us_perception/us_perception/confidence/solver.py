@@ -2,8 +2,9 @@
 
 The matrix pattern is fixed by the shape (see lattice.py), so the symbolic analysis (elimination
 tree, supernodes) is done once here, with the nested-dissection order of ordering.py in place of
-CHOLMOD's own AMD, and every frame only refactorises the numbers and solves. The system matrix is built from arrays once; afterwards its value array is
-overwritten in place (no per-frame conversion through Python lists).
+CHOLMOD's own AMD, and every frame only refactorises the numbers and solves. The system matrix
+is built from arrays once; afterwards its value array is overwritten in place (no per-frame
+conversion through Python lists).
 """
 
 from __future__ import annotations
