@@ -13,7 +13,7 @@ from the previous frame's map, with the previous frame's exact Cholesky factor a
 and its max error against the exact map after a number of iterations.
 
     scripts/bench confidence                      # 60 frames of 256 x 256, MONAI on all of them
-    python bench/bench_confidence.py --frames 20 --monai-frames 5
+    python bench/bench_confidence.py --frames 20 --monai-frames 5 --sim-frames 20
 """
 
 from __future__ import annotations
@@ -79,11 +79,47 @@ def stale_factor_pcg(frames: list[np.ndarray], exact: list[np.ndarray], checkpoi
     return errors
 
 
+def simulator_stream(n_frames: int) -> list[np.ndarray]:
+    """Renders of the simulator (us_sim_bridge) along a probe sweep over a phantom, 256 x 256 uint8."""
+    from us_sim_bridge.scenario import generate_scenarios
+    from us_sim_bridge.ultrasound_renderer import render
+
+    phantom = generate_scenarios(1, seed=4242)[0].phantom()
+    polar, azimuth = phantom.centred_probe_angles()
+    rng = np.random.default_rng(7)
+    frames = []
+    for k in range(n_frames):  # ~0.2 mm per frame along the surface, a slow rock of the probe
+        pose = phantom.probe_pose(polar + 0.002 * (k - n_frames / 2), azimuth, 0.4 + 0.05 * np.sin(k / 9), 0.003)
+        frames.append(render(phantom, pose, rng, tissue_seed=77)[0])
+    return frames
+
+
+def stream_table(title: str, frames: list[np.ndarray]) -> None:
+    """Exact vs grid mapper vs 2-worker pool on one stream: speed and max difference."""
+    exact_maps = [confidence_map(frame) for frame in frames]
+    mapper = ConfidenceMapper()
+    mapper(frames[0] + 1)
+    maps, seconds = timed(mapper, frames)
+    with ConfidenceMapPool(workers=2, image_shape=frames[0].shape) as pool:
+        list(pool.map([frames[0] + 1] * 2))
+        start = time.perf_counter()
+        pooled = list(pool.map(frames))
+        wall = time.perf_counter() - start
+    print(f"\n## {title}: {len(frames)} frames of {frames[0].shape[0]} x {frames[0].shape[1]}\n")
+    print("| method | ms/frame | frames/s | max abs diff vs exact |")
+    print("|---|---|---|---|")
+    for name, ms, out in (("fast: ConfidenceMapper()", 1e3 * seconds.mean(), maps),
+                          ("fast: ConfidenceMapPool(workers=2), throughput", 1e3 * wall / len(frames), pooled)):
+        diff = max(np.abs(m - e).max() for m, e in zip(out, exact_maps))
+        print(f"| {name} | {ms:.1f} | {1e3 / ms:.1f} | {diff:.1e} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=60)
     parser.add_argument("--monai-frames", type=int, default=60, help="MONAI is slow: time it on the first N frames")
     parser.add_argument("--size", type=int, default=256)
+    parser.add_argument("--sim-frames", type=int, default=60, help="frames of the simulator stream (0: skip)")
     args = parser.parse_args()
     load_before = os.getloadavg()[0]
     frames = list(bmode_stream(args.frames, StreamSpec(height=args.size, width=args.size, seed=2024)))
@@ -135,6 +171,8 @@ def main() -> None:
     print("| max abs error vs exact (worst frame) | " + " | ".join(f"{e:.1e}" for e in errors.max(axis=0)) + " |")
     print("| max abs error vs exact (median frame) | " + " | ".join(f"{e:.1e}" for e in np.median(errors, axis=0))
           + " |")
+    if args.sim_frames > 0:
+        stream_table("Simulator renders of a probe sweep (us_sim_bridge)", simulator_stream(args.sim_frames))
 
 
 if __name__ == "__main__":
