@@ -8,4 +8,7 @@
     mode: fast        # fast: solver state kept between frames (same map as exact) | exact: stateless
     downsample: 1     # fast mode: solve on the image shrunk by this factor, 1 = full resolution (1 .. 8)
     solver: auto      # fast mode: auto (grid if its C kernel builds, else cholmod) | grid | cholmod
-    workers: 1        # fast mode: frames solved at once, one process each; 2 on a free 2-core machine (1 .. 8)
+    threads: 1        # fast mode, grid solver: cores one frame's solve uses (1 .. 2)
+    workers: 1        # fast mode: frames solved at once (1 .. 8, fixed at start-up)
+    # On a machine given to this node alone: threads 2 (30 frames/s at 256 x 256, ~33 ms per frame)
+    # or workers 2 (32 frames/s, ~58 ms per frame). In the full graph the other nodes need the cores.

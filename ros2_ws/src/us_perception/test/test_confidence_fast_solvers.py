@@ -40,6 +40,18 @@ def test_grid_cholesky_is_exact_for_any_leaf_size(leaf_size: int) -> None:
     assert np.abs(ours - LaplacianSolver(pattern).solve(values, rhs)).max() <= 1e-9
 
 
+@pytest.mark.parametrize("shape", [(3, 1), (3, 6), (9, 8), (40, 33), (64, 200), (201, 64)])
+def test_two_threads_give_the_one_thread_solution(shape: tuple[int, int]) -> None:
+    rng = np.random.default_rng(shape[0] + 7 * shape[1])
+    values, rhs = _system(rng.random(shape) * 255.0)
+    pattern = lattice_pattern(*shape)
+    one, two = GridCholesky(pattern), GridCholesky(pattern, threads=2)
+    for _ in range(2):  # the workspaces are reused frame after frame
+        assert np.abs(two.solve(values, rhs) - one.solve(values, rhs)).max() <= 1e-13
+    with pytest.raises(ValueError):
+        GridCholesky(pattern, threads=3)
+
+
 def test_grid_cholesky_refactorises_frame_after_frame() -> None:
     pattern = lattice_pattern(96, 96)
     solver = GridCholesky(pattern)
@@ -84,12 +96,16 @@ def test_kernel_builds_into_the_cache_directory(tmp_path, monkeypatch) -> None:
 def test_mapper_solvers_give_the_same_map_and_bad_names_are_refused() -> None:
     frames = list(bmode_stream(3, StreamSpec(height=80, width=64, seed=5)))
     grid, cholmod = ConfidenceMapper(solver="grid"), ConfidenceMapper(solver="cholmod")
+    threaded = ConfidenceMapper(threads=2)
     assert (grid.solver, cholmod.solver, ConfidenceMapper().solver) == ("grid", "cholmod", "grid")
     for frame in frames:
         assert np.abs(grid(frame) - cholmod(frame)).max() <= 1e-10
         assert np.abs(grid(frame) - confidence_map(frame)).max() <= 1e-10
+        assert np.abs(threaded(frame) - grid(frame)).max() <= 1e-13
     with pytest.raises(ValueError):
         ConfidenceMapper(solver="superlu")
+    with pytest.raises(ValueError):
+        ConfidenceMapper(threads=0)
 
 
 def test_pool_maps_a_stream_in_order_exactly_like_one_mapper() -> None:

@@ -19,7 +19,8 @@ A thin rclpy wrapper around `us_perception.ConfidenceMapper` / `confidence_map` 
 Parameters (config/confidence.yaml): ``alpha``, ``beta``, ``gamma`` (Karamalis random walk),
 ``mode`` (``fast``: state kept between frames; ``exact``: stateless reference computation),
 ``downsample`` (fast mode only; 1 = exact resolution), ``solver`` (fast mode: ``auto``, ``grid``
-or ``cholmod``, see us_perception.confidence.mapper), ``workers`` (read-only: fixed at start-up).
+or ``cholmod``, see us_perception.confidence.mapper), ``threads`` (fast mode, grid solver: cores
+one frame's solve uses, 1 or 2), ``workers`` (read-only: fixed at start-up).
 """
 
 from __future__ import annotations
@@ -94,6 +95,7 @@ class MapperSettings:
     downsample: int
     solver: str = "auto"
     workers: int = 1
+    threads: int = 1
 
     def build(self) -> Callable[[np.ndarray], np.ndarray]:
         """The image -> map callable for these settings (ValueError if they are invalid).
@@ -107,8 +109,9 @@ class MapperSettings:
             return lambda image: confidence_map(image, self.alpha, self.beta, self.gamma)
         if self.workers > 1:
             return ConfidenceMapPool(self.alpha, self.beta, self.gamma, workers=self.workers,
-                                     downsample=self.downsample, solver=self.solver)
-        return ConfidenceMapper(self.alpha, self.beta, self.gamma, downsample=self.downsample, solver=self.solver)
+                                     downsample=self.downsample, solver=self.solver, threads=self.threads)
+        return ConfidenceMapper(self.alpha, self.beta, self.gamma, downsample=self.downsample, solver=self.solver,
+                                threads=self.threads)
 
 
 def close_mapper(compute: Callable[[np.ndarray], np.ndarray]) -> None:
@@ -140,6 +143,9 @@ class ConfidenceNode(Node):
         p("solver", "auto", ParameterDescriptor(
             description="fast mode solver: auto (grid if its C kernel builds, else cholmod) | grid | cholmod",
             additional_constraints="one of: " + ", ".join(SOLVERS)))
+        p("threads", 1, ParameterDescriptor(
+            description="fast mode, grid solver: cores one frame's solve uses (the two image halves at once)",
+            integer_range=[IntegerRange(from_value=1, to_value=2, step=1)]))
         p("workers", 1, ParameterDescriptor(
             description="fast mode: frames solved at once, each in its own process (1 = in this process)",
             read_only=True, integer_range=[IntegerRange(from_value=1, to_value=8, step=1)]))
@@ -171,7 +177,8 @@ class ConfidenceNode(Node):
 
         return MapperSettings(alpha=float(value("alpha")), beta=float(value("beta")), gamma=float(value("gamma")),
                               mode=str(value("mode")), downsample=int(value("downsample")),
-                              solver=str(value("solver")), workers=int(value("workers")))
+                              solver=str(value("solver")), workers=int(value("workers")),
+                              threads=int(value("threads")))
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         settings = self._read_settings({param.name: param.value for param in params})

@@ -16,6 +16,7 @@
  * Fortran interface), so nothing is linked at build time. Small fronts use plain loops: a BLAS
  * call costs more than the arithmetic there.
  */
+#include <pthread.h>
 #include <string.h>
 
 typedef void (*potrf_t)(const char *, const int *, double *, const int *, int *);
@@ -80,8 +81,7 @@ static int blas_partial_cholesky(double *P, double *Q, int m, int s) {
     return 0;
 }
 
-/* Numeric factorisation. Returns 0, or -(f + 1) if front f is not positive definite.
- *   values[]            lower-triangle values of A (CSC slot order of the pattern)
+/* Everything that depends only on the pattern (grid_cholesky.py builds it once per image shape).
  *   sep[f], bnd[f]      separator / boundary sizes of front f (m = s + b variables)
  *   asm_ptr, asm_slot, asm_pos: for k in asm_ptr[f] .. asm_ptr[f+1], values[asm_slot[k]] goes to
  *                       P[asm_pos[k]] if asm_pos[k] >= 0, else to Q[-1 - asm_pos[k]]
@@ -89,38 +89,58 @@ static int blas_partial_cholesky(double *P, double *Q, int m, int s) {
  *   run_ptr, run_start, run_dst: the same as runs of consecutive positions (run_ptr[f] .. run_ptr[f+1]
  *                       indexes run_start, which ends with bnd[f]; run_dst has one entry fewer per front)
  *   n_children[f]       number of children of f
- *   factor_ptr[f]       offset of front f's block P (L11 over L21 once factorised) in factor[]
- *   trailing, stack     work space: max b^2 doubles; peak stack size (computed in Python)
+ *   vars_ptr, vars      front f's m variables (separator then boundary), the unknowns' own numbering
+ *   factor_ptr[f]       offset of front f's block P (L11 over L21 once factorised) in the factor
+ *   split, top          with two threads: fronts [0, split) and [split, top) are two whole subtrees,
+ *                       done at once; fronts [top, n_fronts) (their ancestors) follow on one thread.
+ *                       split = 0: no split.
+ *   owned_b, n_owned_b  the variables eliminated in [split, top);
+ *   shared_b, n_shared_b the other variables that [split, top) updates in the forward solve.
  */
-int gc_factorise(int n_fronts, const double *values, const int *sep, const int *bnd, const int *asm_ptr,
-                 const int *asm_slot, const int *asm_pos, const int *ext_ptr, const int *ext_rel,
-                 const int *run_ptr, const int *run_start, const int *run_dst, const int *n_children,
-                 const long *factor_ptr, double *factor, double *trailing, double *stack, long *stack_offsets,
-                 int *stack_fronts) {
-    long top = 0;     /* doubles used on the stack */
-    int depth = 0;    /* updates on the stack */
-    for (int f = 0; f < n_fronts; ++f) {
-        int s = sep[f], b = bnd[f], m = s + b;
-        double *P = factor + factor_ptr[f], *Q = trailing;
+typedef struct {
+    int n_fronts;
+    const int *sep, *bnd, *asm_ptr, *asm_slot, *asm_pos, *ext_ptr, *ext_rel, *run_ptr, *run_start, *run_dst;
+    const int *n_children, *vars_ptr, *vars;
+    const long *factor_ptr;
+    int split, top, n_owned_b, n_shared_b;
+    const int *owned_b, *shared_b;
+} gc_plan;
+
+/* Work space of one thread: trailing block (max b^2), update stack (peak size) and its records
+ * (n_fronts + 1 each), solve buffers (max m; n for the copy of x; n_shared_b). */
+typedef struct {
+    double *trailing, *stack, *work, *x, *saved;
+    long *stack_offsets;
+    int *stack_fronts;
+    long top;   /* doubles used on the stack */
+    int depth;  /* updates on the stack */
+} gc_workspace;
+
+/* Factorise fronts first .. last-1 in postorder on one thread's stack. Returns 0 or -(f + 1). */
+static int factorise_range(const gc_plan *p, const double *values, double *factor, gc_workspace *w, int first,
+                           int last) {
+    for (int f = first; f < last; ++f) {
+        int s = p->sep[f], b = p->bnd[f], m = s + b;
+        double *P = factor + p->factor_ptr[f], *Q = w->trailing;
         for (int j = 0; j < s; ++j) memset(P + (long)j * m + j, 0, sizeof(double) * (size_t)(m - j));
         for (int j = 0; j < b; ++j) memset(Q + (long)j * b + j, 0, sizeof(double) * (size_t)(b - j));
-        for (int k = asm_ptr[f]; k < asm_ptr[f + 1]; ++k) {
-            int pos = asm_pos[k];
-            if (pos >= 0) P[pos] += values[asm_slot[k]];
-            else Q[-1 - pos] += values[asm_slot[k]];
+        for (int k = p->asm_ptr[f]; k < p->asm_ptr[f + 1]; ++k) {
+            int pos = p->asm_pos[k];
+            if (pos >= 0) P[pos] += values[p->asm_slot[k]];
+            else Q[-1 - pos] += values[p->asm_slot[k]];
         }
         /* extend-add the children's updates (the top n_children[f] stack entries). A child's
          * boundary lands in runs of consecutive parent positions: run r covers child rows
          * run_start[r] .. run_start[r+1]-1, at parent rows from run_dst[r]. A parent column
          * below s lies in P (rows 0 .. m-1), one from s on in Q (rows s .. m-1, shifted by s). */
-        for (int c = 0; c < n_children[f]; ++c) {
-            int child = stack_fronts[depth - 1 - c];
-            const double *u = stack + stack_offsets[depth - 1 - c];
-            const int *rel = ext_rel + ext_ptr[child];
-            const int *start = run_start + run_ptr[child];
-            const int *dst0 = run_dst + run_ptr[child] - child;
-            int n_runs = run_ptr[child + 1] - run_ptr[child] - 1;
-            int bc = bnd[child];
+        for (int c = 0; c < p->n_children[f]; ++c) {
+            int child = w->stack_fronts[w->depth - 1 - c];
+            const double *u = w->stack + w->stack_offsets[w->depth - 1 - c];
+            const int *rel = p->ext_rel + p->ext_ptr[child];
+            const int *start = p->run_start + p->run_ptr[child];
+            const int *dst0 = p->run_dst + p->run_ptr[child] - child;
+            int n_runs = p->run_ptr[child + 1] - p->run_ptr[child] - 1;
+            int bc = p->bnd[child];
             for (int j = 0, r = 0; j < bc; ++j) {
                 int col = rel[j];
                 double *dst = col < s ? P + (long)col * m : Q + (long)(col - s) * b - s;
@@ -133,33 +153,72 @@ int gc_factorise(int n_fronts, const double *values, const int *sep, const int *
                 }
             }
         }
-        if (n_children[f] > 0) {
-            depth -= n_children[f];
-            top = stack_offsets[depth];
+        if (p->n_children[f] > 0) {
+            w->depth -= p->n_children[f];
+            w->top = w->stack_offsets[w->depth];
         }
         int info = (m <= SMALL_FRONT) ? small_partial_cholesky(P, Q, m, s) : blas_partial_cholesky(P, Q, m, s);
         if (info != 0) return -(f + 1);
         if (b > 0) {
-            double *u = stack + top;
+            double *u = w->stack + w->top;
             for (int j = 0; j < b; ++j)
                 memcpy(u + (long)j * b + j, Q + (long)j * b + j, sizeof(double) * (size_t)(b - j));
-            stack_offsets[depth] = top;
-            stack_fronts[depth] = f;
-            ++depth;
-            top += (long)b * b;
+            w->stack_offsets[w->depth] = w->top;
+            w->stack_fronts[w->depth] = f;
+            ++w->depth;
+            w->top += (long)b * b;
         }
     }
     return 0;
 }
 
-/* Solve L L^T x = rhs in place on x (length n, the unknowns' own numbering).
- *   vars_ptr, vars: front f's m variables (separator then boundary), global indices */
-void gc_solve(int n_fronts, const int *sep, const int *bnd, const int *vars_ptr, const int *vars,
-              const long *factor_ptr, const double *factor, double *x, double *work) {
-    for (int f = 0; f < n_fronts; ++f) { /* forward: L y = rhs */
-        int s = sep[f], m = s + bnd[f];
-        const int *v = vars + vars_ptr[f];
-        const double *L = factor + factor_ptr[f];
+typedef struct {
+    const gc_plan *plan;
+    const double *values;
+    double *factor;
+    gc_workspace *w;
+    int status;
+} factor_job;
+
+static void *run_factor_job(void *arg) {
+    factor_job *job = arg;
+    job->status = factorise_range(job->plan, job->values, job->factor, job->w, job->plan->split, job->plan->top);
+    return NULL;
+}
+
+/* Numeric factorisation with new lower-triangle values of A (CSC slot order of the pattern), on
+ * one or two threads (w1 is used only with two). Returns 0, or -(f + 1) if front f is not
+ * positive definite, or 1 if the second thread could not be started. */
+int gc_factorise(const gc_plan *p, const double *values, double *factor, gc_workspace *w0, gc_workspace *w1,
+                 int threads) {
+    w0->top = 0;
+    w0->depth = 0;
+    if (threads < 2 || p->split == 0) return factorise_range(p, values, factor, w0, 0, p->n_fronts);
+    w1->top = 0;
+    w1->depth = 0;
+    factor_job job = {p, values, factor, w1, 0};
+    pthread_t helper;
+    if (pthread_create(&helper, NULL, run_factor_job, &job) != 0) return 1;
+    int status = factorise_range(p, values, factor, w0, 0, p->split);
+    pthread_join(helper, NULL);
+    if (status != 0) return status;
+    if (job.status != 0) return job.status;
+    /* The second subtree left exactly its root's update on its stack: move it onto the first
+     * stack, above the first subtree's, which is the postorder the common ancestors expect. */
+    long size = w1->top;
+    memcpy(w0->stack + w0->top, w1->stack, sizeof(double) * (size_t)size);
+    w0->stack_offsets[w0->depth] = w0->top;
+    w0->stack_fronts[w0->depth] = w1->stack_fronts[0];
+    ++w0->depth;
+    w0->top += size;
+    return factorise_range(p, values, factor, w0, p->top, p->n_fronts);
+}
+
+static void forward_range(const gc_plan *p, const double *factor, double *x, double *work, int first, int last) {
+    for (int f = first; f < last; ++f) { /* L y = rhs */
+        int s = p->sep[f], m = s + p->bnd[f];
+        const int *v = p->vars + p->vars_ptr[f];
+        const double *L = factor + p->factor_ptr[f];
         for (int i = 0; i < m; ++i) work[i] = x[v[i]];
         for (int k = 0; k < s; ++k) {
             const double *col = L + (long)k * m;
@@ -170,10 +229,13 @@ void gc_solve(int n_fronts, const int *sep, const int *bnd, const int *vars_ptr,
         }
         for (int i = 0; i < m; ++i) x[v[i]] = work[i];
     }
-    for (int f = n_fronts - 1; f >= 0; --f) { /* backward: L^T x = y */
-        int s = sep[f], m = s + bnd[f];
-        const int *v = vars + vars_ptr[f];
-        const double *L = factor + factor_ptr[f];
+}
+
+static void backward_range(const gc_plan *p, const double *factor, double *x, double *work, int first, int last) {
+    for (int f = last - 1; f >= first; --f) { /* L^T x = y */
+        int s = p->sep[f], m = s + p->bnd[f];
+        const int *v = p->vars + p->vars_ptr[f];
+        const double *L = factor + p->factor_ptr[f];
         for (int i = 0; i < m; ++i) work[i] = x[v[i]];
         for (int k = s - 1; k >= 0; --k) {
             const double *col = L + (long)k * m;
@@ -183,4 +245,47 @@ void gc_solve(int n_fronts, const int *sep, const int *bnd, const int *vars_ptr,
         }
         for (int i = 0; i < s; ++i) x[v[i]] = work[i];
     }
+}
+
+typedef struct {
+    const gc_plan *plan;
+    const double *factor;
+    double *x, *work;
+    int forward;
+} solve_job;
+
+static void *run_solve_job(void *arg) {
+    solve_job *job = arg;
+    if (job->forward) forward_range(job->plan, job->factor, job->x, job->work, job->plan->split, job->plan->top);
+    else backward_range(job->plan, job->factor, job->x, job->work, job->plan->split, job->plan->top);
+    return NULL;
+}
+
+/* Solve L L^T x = rhs in place on x (length n). With two threads the two subtrees run at once:
+ * forward on a copy of x for the second one (it also updates the shared ancestors' entries, which
+ * are then added up), backward on x itself (each subtree writes only its own variables). Returns
+ * 0, or 1 if the second thread could not be started. */
+int gc_solve(const gc_plan *p, const double *factor, double *x, int n, gc_workspace *w0, gc_workspace *w1,
+             int threads) {
+    if (threads < 2 || p->split == 0) {
+        forward_range(p, factor, x, w0->work, 0, p->n_fronts);
+        backward_range(p, factor, x, w0->work, 0, p->n_fronts);
+        return 0;
+    }
+    pthread_t helper;
+    memcpy(w1->x, x, sizeof(double) * (size_t)n);
+    for (int k = 0; k < p->n_shared_b; ++k) w1->saved[k] = x[p->shared_b[k]];
+    solve_job job = {p, factor, w1->x, w1->work, 1};
+    if (pthread_create(&helper, NULL, run_solve_job, &job) != 0) return 1;
+    forward_range(p, factor, x, w0->work, 0, p->split);
+    pthread_join(helper, NULL);
+    for (int k = 0; k < p->n_owned_b; ++k) x[p->owned_b[k]] = w1->x[p->owned_b[k]];
+    for (int k = 0; k < p->n_shared_b; ++k) x[p->shared_b[k]] += w1->x[p->shared_b[k]] - w1->saved[k];
+    forward_range(p, factor, x, w0->work, p->top, p->n_fronts);
+    backward_range(p, factor, x, w0->work, p->top, p->n_fronts);
+    solve_job back = {p, factor, x, w1->work, 0};
+    if (pthread_create(&helper, NULL, run_solve_job, &back) != 0) return 1;
+    backward_range(p, factor, x, w0->work, 0, p->split);
+    pthread_join(helper, NULL);
+    return 0;
 }

@@ -34,12 +34,32 @@ from .lattice import LatticePattern
 from .ordering import dissection_fronts, front_boundary
 
 SOURCE = Path(__file__).with_name("grid_cholesky.c")
-CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-fno-math-errno")
+CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-fno-math-errno", "-pthread")
 _BUILD_LOCK = threading.Lock()
 
-_I32 = np.ctypeslib.ndpointer(np.int32, flags="C_CONTIGUOUS")
-_I64 = np.ctypeslib.ndpointer(np.int64, flags="C_CONTIGUOUS")
 _F64 = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
+_INT_P, _LONG_P, _DOUBLE_P = ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_long), ctypes.POINTER(ctypes.c_double)
+
+
+class _Plan(ctypes.Structure):
+    """gc_plan of grid_cholesky.c: the pattern-only arrays (kept alive by the GridCholesky)."""
+
+    _fields_ = [("n_fronts", ctypes.c_int)] + [
+        (name, _INT_P) for name in ("sep", "bnd", "asm_ptr", "asm_slot", "asm_pos", "ext_ptr", "ext_rel", "run_ptr",
+                                    "run_start", "run_dst", "n_children", "vars_ptr", "vars")
+    ] + [("factor_ptr", _LONG_P), ("split", ctypes.c_int), ("top", ctypes.c_int), ("n_owned_b", ctypes.c_int),
+         ("n_shared_b", ctypes.c_int), ("owned_b", _INT_P), ("shared_b", _INT_P)]
+
+
+class _Workspace(ctypes.Structure):
+    """gc_workspace of grid_cholesky.c: one thread's buffers."""
+
+    _fields_ = [(name, _DOUBLE_P) for name in ("trailing", "stack", "work", "x", "saved")] + [
+        ("stack_offsets", _LONG_P), ("stack_fronts", _INT_P), ("top", ctypes.c_long), ("depth", ctypes.c_int)]
+
+
+def _pointer(array: np.ndarray, kind: type) -> object:
+    return array.ctypes.data_as(kind)
 
 
 class KernelUnavailable(RuntimeError):
@@ -98,11 +118,11 @@ def _kernel() -> ctypes.CDLL:
     lib.gc_set_blas.argtypes = [ctypes.c_void_p] * 3
     lib.gc_set_blas(_capsule_pointer(cython_lapack, "dpotrf"), _capsule_pointer(cython_blas, "dtrsm"),
                     _capsule_pointer(cython_blas, "dsyrk"))
+    workspace = ctypes.POINTER(_Workspace)
     lib.gc_factorise.restype = ctypes.c_int
-    lib.gc_factorise.argtypes = [ctypes.c_int, _F64, _I32, _I32, _I32, _I32, _I32, _I32, _I32, _I32, _I32, _I32,
-                                 _I32, _I64, _F64, _F64, _F64, _I64, _I32]
-    lib.gc_solve.restype = None
-    lib.gc_solve.argtypes = [ctypes.c_int, _I32, _I32, _I32, _I32, _I64, _F64, _F64, _F64]
+    lib.gc_factorise.argtypes = [ctypes.POINTER(_Plan), _F64, _F64, workspace, workspace, ctypes.c_int]
+    lib.gc_solve.restype = ctypes.c_int
+    lib.gc_solve.argtypes = [ctypes.POINTER(_Plan), _F64, _F64, ctypes.c_int, workspace, workspace, ctypes.c_int]
     return lib
 
 
@@ -120,11 +140,16 @@ class GridCholesky:
 
     Same interface as solver.LaplacianSolver: `factorise(values)`, `apply_inverse(rhs)`,
     `solve(values, rhs)`. Raises KernelUnavailable if the C kernel cannot be built.
+    `threads` = 2 factorises and solves the two halves of the image (the two subtrees below the
+    first cut) at once on two threads; the result equals `threads` = 1 to ~1e-15 (only the
+    order of one sum in the forward solve differs).
     """
 
-    def __init__(self, pattern: LatticePattern, leaf_size: int = 16) -> None:
+    def __init__(self, pattern: LatticePattern, leaf_size: int = 16, threads: int = 1) -> None:
+        if threads not in (1, 2):
+            raise ValueError(f"threads must be 1 or 2, got {threads}")
         self._lib = _kernel()
-        self.pattern = pattern
+        self.pattern, self.threads = pattern, threads
         rows, cols = pattern.height - 2, pattern.width
         fronts = dissection_fronts(rows, cols, leaf_size)
         n = pattern.n_unknowns
@@ -138,57 +163,69 @@ class GridCholesky:
             variables.append(np.concatenate([front.separator, boundary[np.argsort(elimination[boundary])]]))
         sep = np.array([f.separator.size for f in fronts], dtype=np.int32)
         size = np.array([v.size for v in variables], dtype=np.int64)
-        self._sep, self._bnd = sep, (size - sep).astype(np.int32)
-        self._n_fronts = len(fronts)
-        self._vars_ptr = np.concatenate([[0], np.cumsum(size)]).astype(np.int32)
-        self._vars = np.concatenate(variables).astype(np.int32)
-        self._factor_ptr = np.concatenate([[0], np.cumsum(size * sep)]).astype(np.int64)
-        self._factor = np.empty(int(self._factor_ptr[-1]))
-        self._trailing = np.empty(max(int(self._bnd.max()), 1) ** 2)
-        self._work = np.empty(int(size.max()))
+        self._arrays: dict[str, np.ndarray] = {}  # everything the C plan points into
+        a = self._arrays
+        a["sep"], a["bnd"] = sep, (size - sep).astype(np.int32)
+        a["vars_ptr"] = np.concatenate([[0], np.cumsum(size)]).astype(np.int32)
+        a["vars"] = np.concatenate(variables).astype(np.int32)
+        a["factor_ptr"] = np.concatenate([[0], np.cumsum(size * sep)]).astype(np.int64)
+        a["n_children"] = np.array([f.n_children for f in fronts], dtype=np.int32)
         self._assembly(pattern, owner, elimination, variables, size)
-        self._extend_add(fronts, elimination, variables)
+        parent = self._extend_add(fronts, elimination, variables)
+        split, top = self._halves(fronts, parent, variables)
+        self._plan = _Plan(n_fronts=len(fronts), split=split, top=top, n_owned_b=a["owned_b"].size,
+                           n_shared_b=a["shared_b"].size, factor_ptr=_pointer(a["factor_ptr"], _LONG_P))
+        for name, _ in _Plan._fields_:
+            if name in a and name != "factor_ptr":
+                setattr(self._plan, name, _pointer(a[name], _INT_P))
+        self._factor = np.empty(int(a["factor_ptr"][-1]))
+        self._workspaces = [self._workspace(k, int(size.max()), n) for k in range(threads)]
         self._factorised = False
 
     def _assembly(self, pattern: LatticePattern, owner: np.ndarray, elimination: np.ndarray,
                   variables: list[np.ndarray], size: np.ndarray) -> None:
         """Front and in-front position (column-major, lower triangle, see gc_factorise) of every CSC value slot."""
         i, j = pattern.rows, pattern.cols
+        n_fronts = len(variables)
         front = np.minimum(owner[i], owner[j])  # the front that eliminates the first of the two
         slots = np.argsort(front, kind="stable")
-        bounds = np.searchsorted(front[slots], np.arange(self._n_fronts + 1))
+        bounds = np.searchsorted(front[slots], np.arange(n_fronts + 1))
         positions = np.empty(slots.size, dtype=np.int64)
-        for f in range(self._n_fronts):
+        sep, bnd = self._arrays["sep"], self._arrays["bnd"]
+        for f in range(n_fronts):
             ks = slots[bounds[f] : bounds[f + 1]]
             keys = elimination[variables[f]]  # ascending: separator first, boundary sorted
             pi = np.searchsorted(keys, elimination[i[ks]])
             pj = np.searchsorted(keys, elimination[j[ks]])
             row, col = np.maximum(pi, pj), np.minimum(pi, pj)
-            s, b = int(self._sep[f]), int(self._bnd[f])
+            s, b = int(sep[f]), int(bnd[f])
             # column < s: block P (m x s); else block Q (b x b), encoded as -1 - index
             positions[bounds[f] : bounds[f + 1]] = np.where(
                 col < s, row + col * size[f], -1 - ((row - s) + (col - s) * b))
-        self._asm_ptr = bounds.astype(np.int32)
-        self._asm_slot = slots.astype(np.int32)
-        self._asm_pos = positions.astype(np.int32)
+        self._arrays["asm_ptr"] = bounds.astype(np.int32)
+        self._arrays["asm_slot"] = slots.astype(np.int32)
+        self._arrays["asm_pos"] = positions.astype(np.int32)
 
-    def _extend_add(self, fronts: list, elimination: np.ndarray, variables: list[np.ndarray]) -> None:
-        """Positions of each front's boundary variables in its parent, and the update stack's size."""
-        parent = np.full(self._n_fronts, -1, dtype=np.int64)
+    def _extend_add(self, fronts: list, elimination: np.ndarray, variables: list[np.ndarray]) -> np.ndarray:
+        """Positions of each front's boundary variables in its parent, and the update stack's size.
+
+        Returns each front's parent (-1 for the root)."""
+        parent = np.full(len(fronts), -1, dtype=np.int64)
         pending: list[int] = []
         for f, front in enumerate(fronts):
             for _ in range(front.n_children):
                 parent[pending.pop()] = f
             pending.append(f)
+        sep = self._arrays["sep"]
         rel = []
-        for f in range(self._n_fronts):
-            boundary = variables[f][self._sep[f] :]
+        for f in range(len(fronts)):
+            boundary = variables[f][sep[f] :]
             if boundary.size:
                 rel.append(np.searchsorted(elimination[variables[parent[f]]], elimination[boundary]))
             else:
                 rel.append(np.zeros(0, dtype=np.int64))
-        self._ext_ptr = np.concatenate([[0], np.cumsum([r.size for r in rel])]).astype(np.int32)
-        self._ext_rel = np.concatenate(rel).astype(np.int32)
+        self._arrays["ext_ptr"] = np.concatenate([[0], np.cumsum([r.size for r in rel])]).astype(np.int32)
+        self._arrays["ext_rel"] = np.concatenate(rel).astype(np.int32)
         # The same positions as runs of consecutive ones: starts (plus the end) and parent positions.
         starts, dsts = [], []
         for r in rel:
@@ -196,34 +233,68 @@ class GridCholesky:
             begin = np.concatenate([[0], first]) if r.size else np.zeros(0, dtype=np.int64)
             starts.append(np.concatenate([begin, [r.size]]))
             dsts.append(r[begin])
-        self._run_ptr = np.concatenate([[0], np.cumsum([a.size for a in starts])]).astype(np.int32)
-        self._run_start = np.concatenate(starts).astype(np.int32)
-        self._run_dst = np.concatenate(dsts).astype(np.int32)
-        self._n_children = np.array([f.n_children for f in fronts], dtype=np.int32)
-        # Peak of the update stack over the postorder walk.
+        self._arrays["run_ptr"] = np.concatenate([[0], np.cumsum([a.size for a in starts])]).astype(np.int32)
+        self._arrays["run_start"] = np.concatenate(starts).astype(np.int32)
+        self._arrays["run_dst"] = np.concatenate(dsts).astype(np.int32)
+        # Peak of the update stack over the postorder walk (each thread's stack is at most this).
         stack: list[int] = []
-        peak = 0
+        self._stack_size = 1
         for f, front in enumerate(fronts):
             for _ in range(front.n_children):
                 stack.pop()
-            stack.append(int(self._bnd[f]) ** 2)
-            peak = max(peak, sum(stack))
-        self._stack = np.empty(max(peak, 1))
-        self._stack_offsets = np.empty(self._n_fronts + 1, dtype=np.int64)
-        self._stack_fronts = np.empty(self._n_fronts + 1, dtype=np.int32)
+            stack.append(int(self._arrays["bnd"][f]) ** 2)
+            self._stack_size = max(self._stack_size, sum(stack))
+        return parent
+
+    def _halves(self, fronts: list, parent: np.ndarray, variables: list[np.ndarray]) -> tuple[int, int]:
+        """(split, top) of gc_plan: the root's two subtrees [0, split) and [split, top), or (0, 0)."""
+        root = len(fronts) - 1
+        children = np.flatnonzero(parent == root)
+        if fronts[root].n_children != 2:
+            self._arrays["owned_b"] = self._arrays["shared_b"] = np.zeros(0, dtype=np.int32)
+            return 0, 0
+        split, top = int(children[0]) + 1, root
+        owned = np.concatenate([fronts[f].separator for f in range(split, top)])
+        touched = np.unique(np.concatenate(variables[split:top]))
+        self._arrays["owned_b"] = owned.astype(np.int32)
+        self._arrays["shared_b"] = np.setdiff1d(touched, owned).astype(np.int32)
+        return split, top
+
+    def _workspace(self, k: int, max_size: int, n: int) -> _Workspace:
+        """Thread k's buffers (kept alive in self._arrays); thread 1 also holds the solve's copy of x."""
+        solve_copy = k == 1
+        buffers = {
+            "trailing": np.empty(max(int(self._arrays["bnd"].max()), 1) ** 2), "stack": np.empty(self._stack_size),
+            "work": np.empty(max_size), "x": np.empty(n if solve_copy else 1),
+            "saved": np.empty(max(self._arrays["shared_b"].size, 1) if solve_copy else 1),
+            "stack_offsets": np.empty(len(self._arrays["sep"]) + 1, dtype=np.int64),
+        }
+        fronts = np.empty(len(self._arrays["sep"]) + 1, dtype=np.int32)
+        for name, array in [*buffers.items(), ("stack_fronts", fronts)]:
+            self._arrays[f"ws{k}_{name}"] = array
+        ws = _Workspace(top=0, depth=0, stack_offsets=_pointer(buffers.pop("stack_offsets"), _LONG_P),
+                        stack_fronts=_pointer(fronts, _INT_P))
+        for name, array in buffers.items():
+            setattr(ws, name, _pointer(array, _DOUBLE_P))
+        return ws
+
+    def _workspace_pair(self) -> tuple[object, object]:
+        """The two workspace arguments of the kernel (the second is unused with one thread)."""
+        return ctypes.byref(self._workspaces[0]), ctypes.byref(self._workspaces[-1])
 
     def factorise(self, values: np.ndarray) -> None:
         """Numeric Cholesky factorisation of A with new lower-triangle values (CSC slot order)."""
         vals = np.ascontiguousarray(values, dtype=np.float64)
         if vals.shape != (self.pattern.rows.size,):
             raise ValueError(f"expected {self.pattern.rows.size} matrix values, got shape {vals.shape}")
-        status = self._lib.gc_factorise(
-            self._n_fronts, vals, self._sep, self._bnd, self._asm_ptr, self._asm_slot, self._asm_pos,
-            self._ext_ptr, self._ext_rel, self._run_ptr, self._run_start, self._run_dst, self._n_children,
-            self._factor_ptr, self._factor, self._trailing, self._stack, self._stack_offsets, self._stack_fronts)
-        self._factorised = status == 0
+        self._factorised = False
+        status = self._lib.gc_factorise(ctypes.byref(self._plan), vals, self._factor, *self._workspace_pair(),
+                                        self.threads)
+        if status == 1:
+            raise RuntimeError("could not start the second factorisation thread")
         if status != 0:
             raise ValueError(f"confidence-map matrix is not positive definite (front {-status - 1})")
+        self._factorised = True
 
     def apply_inverse(self, rhs: np.ndarray) -> np.ndarray:
         """x = A^-1 rhs with the current factor (float64, n_unknowns)."""
@@ -232,8 +303,9 @@ class GridCholesky:
         x = np.array(rhs, dtype=np.float64, copy=True).ravel()
         if x.size != self.pattern.n_unknowns:
             raise ValueError(f"expected a right-hand side of {self.pattern.n_unknowns} values, got {x.size}")
-        self._lib.gc_solve(self._n_fronts, self._sep, self._bnd, self._vars_ptr, self._vars, self._factor_ptr,
-                           self._factor, x, self._work)
+        if self._lib.gc_solve(ctypes.byref(self._plan), self._factor, x, x.size, *self._workspace_pair(),
+                              self.threads) != 0:
+            raise RuntimeError("could not start the second solve thread")
         return x
 
     def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:

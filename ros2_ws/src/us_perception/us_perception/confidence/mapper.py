@@ -14,11 +14,12 @@ redoes only the numeric factorisation and the solve:
 - the lattice pattern, its value slots and the solver's symbolic work are built once per image
   shape and reused;
 - the solver is the lattice-specialised multifrontal Cholesky of grid_cholesky.py (~45 ms
-  factorisation + ~7 ms solve at 256 x 256 on this machine's cores) when its C kernel builds,
-  else CHOLMOD with the nested-dissection order (~70 ms + ~9 ms); `solver` picks one by name;
+  factorisation + ~7 ms solve at 256 x 256 on one of this machine's cores, ~23 + 4 ms with
+  `threads` = 2) when its C kernel builds, else CHOLMOD with the nested-dissection order
+  (~70 ms + ~9 ms); `solver` picks one by name;
 - a frame identical to the previous one returns the previous map without solving.
 
-One mapper uses one core. ConfidenceMapPool (pool.py) runs one per worker process for streams.
+ConfidenceMapPool (pool.py) runs one mapper per worker, several frames at once.
 `downsample` > 1 trades accuracy for speed (the map of the block-averaged image, bilinearly
 upsampled): it is a different map, off the exact one by ~0.25 (max) / ~0.03 (mean) at
 downsample 2 on speckled images, so it does not meet the 1e-3 target.
@@ -43,20 +44,30 @@ class ConfidenceMapper:
 
     With downsample == 1 the result equals `confidence_map` to solver round-off (~1e-10).
     `solver`: "grid" (grid_cholesky.py; RuntimeError if its C kernel cannot be built), "cholmod",
-    or "auto" (grid if it builds, else cholmod). Not thread-safe: use one mapper per thread.
+    or "auto" (grid if it builds, else cholmod). `threads` (1 or 2): cores the grid solver uses
+    for one frame (the two image halves at once); CHOLMOD always uses one.
+    Not thread-safe: use one mapper per thread.
     """
 
     def __init__(
-        self, alpha: float = 2.0, beta: float = 90.0, gamma: float = 0.05, downsample: int = 1, solver: str = "auto"
+        self,
+        alpha: float = 2.0,
+        beta: float = 90.0,
+        gamma: float = 0.05,
+        downsample: int = 1,
+        solver: str = "auto",
+        threads: int = 1,
     ) -> None:
         self.alpha, self.beta, self.gamma = check_parameters(alpha, beta, gamma)
         if int(downsample) != downsample or downsample < 1:
             raise ValueError(f"downsample must be an integer >= 1, got {downsample}")
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got '{solver}'")
+        if threads not in (1, 2):
+            raise ValueError(f"threads must be 1 or 2, got {threads}")
         if solver == "grid" and not kernel_available():
             raise RuntimeError("solver 'grid' needs its C kernel, which could not be built (see grid_cholesky.py)")
-        self.downsample = int(downsample)
+        self.downsample, self.threads = int(downsample), int(threads)
         self.solver = "grid" if solver == "grid" or (solver == "auto" and kernel_available()) else "cholmod"
         self._solver: GridCholesky | LaplacianSolver | None = None
         self._last_input: np.ndarray | None = None
@@ -78,7 +89,8 @@ class ConfidenceMapper:
     def _solve(self, img: np.ndarray) -> np.ndarray:
         pattern = lattice_pattern(*img.shape)
         if self._solver is None or self._solver.pattern is not pattern:
-            self._solver = GridCholesky(pattern) if self.solver == "grid" else LaplacianSolver(pattern)
+            self._solver = (GridCholesky(pattern, threads=self.threads) if self.solver == "grid"
+                            else LaplacianSolver(pattern))
         values, rhs = system_values(img, self.alpha, self.beta, self.gamma)
         self.solves += 1
         return assemble_map(self._solver.solve(values, rhs), img.shape)

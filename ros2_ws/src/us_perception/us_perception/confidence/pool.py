@@ -31,9 +31,15 @@ _WORKER = threading.local()  # .mapper: the worker's own ConfidenceMapper (one p
 
 
 def _start_worker(
-    alpha: float, beta: float, gamma: float, downsample: int, solver: str, image_shape: tuple[int, int] | None
+    alpha: float,
+    beta: float,
+    gamma: float,
+    downsample: int,
+    solver: str,
+    threads: int,
+    image_shape: tuple[int, int] | None,
 ) -> None:
-    _WORKER.mapper = ConfidenceMapper(alpha, beta, gamma, downsample=downsample, solver=solver)
+    _WORKER.mapper = ConfidenceMapper(alpha, beta, gamma, downsample=downsample, solver=solver, threads=threads)
     if image_shape is not None:
         _WORKER.mapper(np.zeros(image_shape))  # builds the solver for this shape now, not on the first frame
 
@@ -49,7 +55,8 @@ class ConfidenceMapPool:
     `workers` frames in flight; calling the pool maps one image and waits (thread-safe, so
     `workers` threads calling it keep all workers busy). Use as a context manager or `close()`.
     `image_shape` (H, W), if known, has each worker build its solver for that shape as it starts
-    (about a second at 256 x 256 for the grid solver) instead of on its first frame.
+    (about a second at 256 x 256 for the grid solver) instead of on its first frame. `threads`
+    is each worker's ConfidenceMapper(threads=...): workers x threads cores in all.
     """
 
     def __init__(
@@ -61,17 +68,19 @@ class ConfidenceMapPool:
         downsample: int = 1,
         solver: str = "auto",
         image_shape: tuple[int, int] | None = None,
+        threads: int = 1,
     ) -> None:
         alpha, beta, gamma = check_parameters(alpha, beta, gamma)
         if int(workers) != workers or workers < 1:
             raise ValueError(f"workers must be an integer >= 1, got {workers}")
         # The same checks (and the kernel build) here, not in the workers; they get the resolved solver.
-        self.solver = ConfidenceMapper(alpha, beta, gamma, downsample=downsample, solver=solver).solver
+        self.solver = ConfidenceMapper(alpha, beta, gamma, downsample=downsample, solver=solver,
+                                       threads=threads).solver
         self.workers = int(workers)
         if image_shape is not None:
             check_image(np.zeros(image_shape))
             image_shape = (int(image_shape[0]), int(image_shape[1]))
-        initargs = (alpha, beta, gamma, int(downsample), self.solver, image_shape)
+        initargs = (alpha, beta, gamma, int(downsample), self.solver, int(threads), image_shape)
         self.backend = "thread" if self.solver == "grid" else "process"
         self._executor: Executor | None
         if self.backend == "thread":
