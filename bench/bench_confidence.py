@@ -4,9 +4,9 @@ All methods run on the same synthetic stream of a moving probe (speckle, depth a
 moving anechoic blob, episodes of lost contact at the image edges; us_perception.synthetic_bmode),
 one after the other in this process, so the ratios compare like with like on this machine at
 this moment (the machine is shared: the load average is printed with the table). The fast mode
-is timed with each solver (the lattice multifrontal Cholesky "grid" and CHOLMOD), and as a
-ConfidenceMapPool of 2 worker processes, whose figure is throughput: wall time of the whole
-stream / frames, with 2 frames in flight.
+is timed with each solver (the lattice multifrontal Cholesky "grid", on 1 and 2 threads, and
+CHOLMOD), and as a ConfidenceMapPool of 2 workers, whose figure is throughput: wall time of the
+whole stream / frames, with 2 frames in flight.
 
 A second table records why the fast mode refactorises every frame: preconditioned CG warm-started
 from the previous frame's map, with the previous frame's exact Cholesky factor as preconditioner,
@@ -95,11 +95,14 @@ def simulator_stream(n_frames: int) -> list[np.ndarray]:
 
 
 def stream_table(title: str, frames: list[np.ndarray]) -> None:
-    """Exact vs grid mapper vs 2-worker pool on one stream: speed and max difference."""
+    """Exact vs grid mapper (1 and 2 threads) vs 2-worker pool on one stream: speed and max difference."""
     exact_maps = [confidence_map(frame) for frame in frames]
-    mapper = ConfidenceMapper()
-    mapper(frames[0] + 1)
-    maps, seconds = timed(mapper, frames)
+    results = []
+    for threads in (1, 2):
+        mapper = ConfidenceMapper(threads=threads)
+        mapper(frames[0] + 1)
+        maps, seconds = timed(mapper, frames)
+        results.append((f"fast: ConfidenceMapper(threads={threads})", 1e3 * seconds.mean(), maps))
     with ConfidenceMapPool(workers=2, image_shape=frames[0].shape) as pool:
         list(pool.map([frames[0] + 1] * 2))
         start = time.perf_counter()
@@ -108,8 +111,8 @@ def stream_table(title: str, frames: list[np.ndarray]) -> None:
     print(f"\n## {title}: {len(frames)} frames of {frames[0].shape[0]} x {frames[0].shape[1]}\n")
     print("| method | ms/frame | frames/s | max abs diff vs exact |")
     print("|---|---|---|---|")
-    for name, ms, out in (("fast: ConfidenceMapper()", 1e3 * seconds.mean(), maps),
-                          ("fast: ConfidenceMapPool(workers=2), throughput", 1e3 * wall / len(frames), pooled)):
+    results.append(("fast: ConfidenceMapPool(workers=2), throughput", 1e3 * wall / len(frames), pooled))
+    for name, ms, out in results:
         diff = max(np.abs(m - e).max() for m, e in zip(out, exact_maps))
         print(f"| {name} | {ms:.1f} | {1e3 / ms:.1f} | {diff:.1e} |")
 
@@ -130,11 +133,11 @@ def main() -> None:
     exact_maps, exact_s = timed(confidence_map, frames)
     rows = [("MONAI UltrasoundConfidenceMap (spsolve)", monai_s, monai_maps)]
     rows.append(("exact: confidence_map (stateless, CHOLMOD)", exact_s, exact_maps))
-    for solver in ("grid", "cholmod"):
-        mapper = ConfidenceMapper(solver=solver)
+    for solver, threads in (("grid", 1), ("grid", 2), ("cholmod", 1)):
+        mapper = ConfidenceMapper(solver=solver, threads=threads)
         mapper(frames[0] + 1)  # builds the solver for this shape (once per stream), not timed
         maps, seconds = timed(mapper, frames)
-        rows.append((f"fast: ConfidenceMapper(solver='{solver}')", seconds, maps))
+        rows.append((f"fast: ConfidenceMapper(solver='{solver}', threads={threads})", seconds, maps))
     for workers in (2,):
         with ConfidenceMapPool(workers=workers, image_shape=frames[0].shape) as pool:
             list(pool.map([frames[0] + 1] * workers))  # worker start-up and solver set-up, not timed

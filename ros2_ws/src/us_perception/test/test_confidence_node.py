@@ -128,6 +128,8 @@ def test_settings_build_the_requested_mode_and_reject_bad_ones(frames: list[np.n
     exact = MapperSettings(2.0, 90.0, 0.05, "exact", 1).build()
     fast = MapperSettings(2.0, 90.0, 0.05, "fast", 1).build()
     assert np.abs(exact(frames[0]) - fast(frames[0])).max() <= 1e-10
+    threaded = MapperSettings(2.0, 90.0, 0.05, "fast", 1, threads=2).build()
+    assert np.abs(threaded(frames[0]) - exact(frames[0])).max() <= 1e-10
     pooled = MapperSettings(2.0, 90.0, 0.05, "fast", 1, solver="cholmod", workers=2).build()
     try:
         assert np.abs(pooled(frames[0]) - exact(frames[0])).max() <= 1e-10
@@ -136,7 +138,8 @@ def test_settings_build_the_requested_mode_and_reject_bad_ones(frames: list[np.n
     with pytest.raises(RuntimeError, match="closed"):
         pooled(frames[0])
     for bad in (MapperSettings(2.0, 90.0, 0.05, "quick", 1), MapperSettings(2.0, 0.0, 0.05, "exact", 1),
-                MapperSettings(2.0, 90.0, 0.05, "fast", 0), MapperSettings(2.0, 90.0, 0.05, "fast", 1, solver="lu")):
+                MapperSettings(2.0, 90.0, 0.05, "fast", 0), MapperSettings(2.0, 90.0, 0.05, "fast", 1, solver="lu"),
+                MapperSettings(2.0, 90.0, 0.05, "fast", 1, threads=4)):
         with pytest.raises(ValueError):
             bad.build()
 
