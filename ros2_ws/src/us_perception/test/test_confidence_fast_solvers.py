@@ -150,3 +150,15 @@ def test_pool_refuses_bad_frames_and_settings_in_the_caller() -> None:
     pool.close()
     with pytest.raises(RuntimeError, match="closed"):
         pool.submit(np.zeros((8, 8)))
+
+
+def test_without_the_kernel_auto_falls_back_to_cholmod_and_grid_is_refused(monkeypatch) -> None:
+    from us_perception.confidence import mapper as mapper_module
+
+    monkeypatch.setattr(mapper_module, "kernel_available", lambda: False)
+    frame = next(iter(bmode_stream(1, StreamSpec(height=40, width=32, seed=2))))
+    fallback = ConfidenceMapper()
+    assert fallback.solver == "cholmod"
+    assert np.abs(fallback(frame) - confidence_map(frame)).max() <= 1e-12
+    with pytest.raises(RuntimeError, match="C kernel"):
+        ConfidenceMapper(solver="grid")
