@@ -7,26 +7,29 @@ import pytest
 
 from us_perception import ConfidenceMapPool, ConfidenceMapper, confidence_map
 from us_perception.confidence import grid_cholesky
-from us_perception.confidence.exact import system_values
 from us_perception.confidence.grid_cholesky import GridCholesky, KernelUnavailable, kernel_available
-from us_perception.confidence.lattice import lattice_pattern
+from us_perception.confidence.image import attenuated_image
+from us_perception.confidence.lattice import edge_weight_buffer, lattice_pattern, split_families
 from us_perception.confidence.solver import LaplacianSolver
 from us_perception.synthetic_bmode import StreamSpec, bmode_stream
 
 pytestmark = pytest.mark.skipif(not kernel_available(), reason="no C compiler for the grid Cholesky kernel")
 
 
-def _system(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return system_values(image.astype(np.float64), 2.0, 90.0, 0.05)
+def _system(image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(edge weights for GridCholesky, CSC values for CHOLMOD, right-hand side) of an image."""
+    weights = edge_weight_buffer(attenuated_image(image.astype(np.float64), 2.0), 90.0, 0.05)
+    values, rhs = lattice_pattern(*image.shape).values(split_families(weights, *image.shape))
+    return weights, values, rhs
 
 
 @pytest.mark.parametrize("shape", [(3, 1), (3, 6), (4, 1), (7, 4), (40, 33), (61, 128), (130, 97)])
 def test_grid_cholesky_equals_cholmod_on_speckle(shape: tuple[int, int]) -> None:
     rng = np.random.default_rng(shape[0] * 1000 + shape[1])
     image = rng.random(shape) * 255.0
-    values, rhs = _system(image)
+    weights, values, rhs = _system(image)
     pattern = lattice_pattern(*shape)
-    ours = GridCholesky(pattern).solve(values, rhs)
+    ours = GridCholesky(pattern).solve(weights, rhs)
     reference = LaplacianSolver(pattern).solve(values, rhs)
     assert np.abs(ours - reference).max() <= 1e-9
 
@@ -34,20 +37,20 @@ def test_grid_cholesky_equals_cholmod_on_speckle(shape: tuple[int, int]) -> None
 @pytest.mark.parametrize("leaf_size", [1, 4, 64])
 def test_grid_cholesky_is_exact_for_any_leaf_size(leaf_size: int) -> None:
     frame = next(iter(bmode_stream(1, StreamSpec(height=64, width=72, seed=4))))
-    values, rhs = _system(frame)
+    weights, values, rhs = _system(frame)
     pattern = lattice_pattern(64, 72)
-    ours = GridCholesky(pattern, leaf_size=leaf_size).solve(values, rhs)
+    ours = GridCholesky(pattern, leaf_size=leaf_size).solve(weights, rhs)
     assert np.abs(ours - LaplacianSolver(pattern).solve(values, rhs)).max() <= 1e-9
 
 
 @pytest.mark.parametrize("shape", [(3, 1), (3, 6), (9, 8), (40, 33), (64, 200), (201, 64)])
 def test_two_threads_give_the_one_thread_solution(shape: tuple[int, int]) -> None:
     rng = np.random.default_rng(shape[0] + 7 * shape[1])
-    values, rhs = _system(rng.random(shape) * 255.0)
+    weights, _, rhs = _system(rng.random(shape) * 255.0)
     pattern = lattice_pattern(*shape)
     one, two = GridCholesky(pattern), GridCholesky(pattern, threads=2)
     for _ in range(2):  # the workspaces are reused frame after frame
-        assert np.abs(two.solve(values, rhs) - one.solve(values, rhs)).max() <= 1e-13
+        assert np.abs(two.solve(weights, rhs) - one.solve(weights, rhs)).max() <= 1e-13
     with pytest.raises(ValueError):
         GridCholesky(pattern, threads=3)
 
@@ -56,25 +59,23 @@ def test_grid_cholesky_refactorises_frame_after_frame() -> None:
     pattern = lattice_pattern(96, 96)
     solver = GridCholesky(pattern)
     for frame in bmode_stream(4, StreamSpec(height=96, width=96, seed=8)):
-        values, rhs = _system(frame)
-        assert np.abs(solver.solve(values, rhs) - LaplacianSolver(pattern).solve(values, rhs)).max() <= 1e-9
+        weights, values, rhs = _system(frame)
+        assert np.abs(solver.solve(weights, rhs) - LaplacianSolver(pattern).solve(values, rhs)).max() <= 1e-9
 
 
 def test_grid_cholesky_rejects_bad_input_and_keeps_no_stale_factor() -> None:
     pattern = lattice_pattern(12, 10)
     solver = GridCholesky(pattern)
-    values, rhs = _system(np.arange(120.0).reshape(12, 10))
+    weights, _, rhs = _system(np.arange(120.0).reshape(12, 10))
     with pytest.raises(RuntimeError):
         solver.apply_inverse(rhs)  # nothing factorised yet
     with pytest.raises(ValueError):
-        solver.factorise(values[:-1])
-    solver.factorise(values)
+        solver.factorise(weights[:-1])
+    solver.factorise(weights)
     with pytest.raises(ValueError):
         solver.apply_inverse(rhs[:-3])
-    not_definite = values.copy()
-    not_definite[pattern.diag_slot] = -1.0
     with pytest.raises(ValueError, match="not positive definite"):
-        solver.factorise(not_definite)
+        solver.factorise(-weights)  # negative weights: a negative diagonal
     with pytest.raises(RuntimeError):
         solver.apply_inverse(rhs)  # the failed factorisation does not leave the old factor usable
 

@@ -1,12 +1,13 @@
 /* Multifrontal sparse Cholesky A = L L^T for a fixed nested-dissection tree of fronts (float64).
  *
  * Everything that depends only on the sparsity pattern (the tree, each front's variables, where
- * each matrix value and each child update goes) is computed once in Python (grid_cholesky.py) and
- * passed in as int32 arrays; this file only does the numbers. Dense blocks are column-major.
+ * each edge weight and each child update goes) is computed once in Python (grid_cholesky.py) and
+ * passed in as int32 arrays; this file only does the numbers, straight from the image's edge
+ * weights. Dense blocks are column-major.
  *
  * Front f (postorder: children before parents) has m = s + b variables: its s separator
  * variables (eliminated here) then its b boundary variables (eliminated by ancestors), sorted by
- * elimination order. Factorising f: F = assembled values + children's update matrices;
+ * elimination order. Factorising f: F = its entries of A + children's update matrices;
  * F11 = L11 L11^T, L21 = F21 L11^-T, update U = F22 - L21 L21^T goes on a stack for the parent.
  * In postorder the children's updates are exactly the top entries of that stack. The first s
  * columns of F are factorised in place in the factor array, the trailing b x b block in a work
@@ -83,8 +84,10 @@ static int blas_partial_cholesky(double *P, double *Q, int m, int s) {
 
 /* Everything that depends only on the pattern (grid_cholesky.py builds it once per image shape).
  *   sep[f], bnd[f]      separator / boundary sizes of front f (m = s + b variables)
- *   asm_ptr, asm_slot, asm_pos: for k in asm_ptr[f] .. asm_ptr[f+1], values[asm_slot[k]] goes to
- *                       P[asm_pos[k]] if asm_pos[k] >= 0, else to Q[-1 - asm_pos[k]]
+ *   asm_ptr, asm_src, asm_pos: for k in asm_ptr[f] .. asm_ptr[f+1], the value weights[asm_src[k]]
+ *                       (or -weights[-1 - asm_src[k]] if asm_src[k] < 0) is added to P[asm_pos[k]]
+ *                       if asm_pos[k] >= 0, else to Q[-1 - asm_pos[k]]: a diagonal entry of A is the
+ *                       sum of the weights at its pixel, an off-diagonal one minus an edge's weight
  *   ext_ptr, ext_rel    positions (0 .. m_parent - 1) in the parent front of front f's boundary variables
  *   run_ptr, run_start, run_dst: the same as runs of consecutive positions (run_ptr[f] .. run_ptr[f+1]
  *                       indexes run_start, which ends with bnd[f]; run_dst has one entry fewer per front)
@@ -99,7 +102,7 @@ static int blas_partial_cholesky(double *P, double *Q, int m, int s) {
  */
 typedef struct {
     int n_fronts;
-    const int *sep, *bnd, *asm_ptr, *asm_slot, *asm_pos, *ext_ptr, *ext_rel, *run_ptr, *run_start, *run_dst;
+    const int *sep, *bnd, *asm_ptr, *asm_src, *asm_pos, *ext_ptr, *ext_rel, *run_ptr, *run_start, *run_dst;
     const int *n_children, *vars_ptr, *vars;
     const long *factor_ptr;
     int split, top, n_owned_b, n_shared_b;
@@ -117,7 +120,7 @@ typedef struct {
 } gc_workspace;
 
 /* Factorise fronts first .. last-1 in postorder on one thread's stack. Returns 0 or -(f + 1). */
-static int factorise_range(const gc_plan *p, const double *values, double *factor, gc_workspace *w, int first,
+static int factorise_range(const gc_plan *p, const double *weights, double *factor, gc_workspace *w, int first,
                            int last) {
     for (int f = first; f < last; ++f) {
         int s = p->sep[f], b = p->bnd[f], m = s + b;
@@ -125,9 +128,10 @@ static int factorise_range(const gc_plan *p, const double *values, double *facto
         for (int j = 0; j < s; ++j) memset(P + (long)j * m + j, 0, sizeof(double) * (size_t)(m - j));
         for (int j = 0; j < b; ++j) memset(Q + (long)j * b + j, 0, sizeof(double) * (size_t)(b - j));
         for (int k = p->asm_ptr[f]; k < p->asm_ptr[f + 1]; ++k) {
-            int pos = p->asm_pos[k];
-            if (pos >= 0) P[pos] += values[p->asm_slot[k]];
-            else Q[-1 - pos] += values[p->asm_slot[k]];
+            int pos = p->asm_pos[k], src = p->asm_src[k];
+            double v = src >= 0 ? weights[src] : -weights[-1 - src];
+            if (pos >= 0) P[pos] += v;
+            else Q[-1 - pos] += v;
         }
         /* extend-add the children's updates (the top n_children[f] stack entries). A child's
          * boundary lands in runs of consecutive parent positions: run r covers child rows
@@ -174,7 +178,7 @@ static int factorise_range(const gc_plan *p, const double *values, double *facto
 
 typedef struct {
     const gc_plan *plan;
-    const double *values;
+    const double *weights;
     double *factor;
     gc_workspace *w;
     int status;
@@ -182,24 +186,24 @@ typedef struct {
 
 static void *run_factor_job(void *arg) {
     factor_job *job = arg;
-    job->status = factorise_range(job->plan, job->values, job->factor, job->w, job->plan->split, job->plan->top);
+    job->status = factorise_range(job->plan, job->weights, job->factor, job->w, job->plan->split, job->plan->top);
     return NULL;
 }
 
-/* Numeric factorisation with new lower-triangle values of A (CSC slot order of the pattern), on
- * one or two threads (w1 is used only with two). Returns 0, or -(f + 1) if front f is not
+/* Numeric factorisation of A for new edge weights (the flat buffer of lattice.edge_weight_buffer),
+ * on one or two threads (w1 is used only with two). Returns 0, or -(f + 1) if front f is not
  * positive definite, or 1 if the second thread could not be started. */
-int gc_factorise(const gc_plan *p, const double *values, double *factor, gc_workspace *w0, gc_workspace *w1,
+int gc_factorise(const gc_plan *p, const double *weights, double *factor, gc_workspace *w0, gc_workspace *w1,
                  int threads) {
     w0->top = 0;
     w0->depth = 0;
-    if (threads < 2 || p->split == 0) return factorise_range(p, values, factor, w0, 0, p->n_fronts);
+    if (threads < 2 || p->split == 0) return factorise_range(p, weights, factor, w0, 0, p->n_fronts);
     w1->top = 0;
     w1->depth = 0;
-    factor_job job = {p, values, factor, w1, 0};
+    factor_job job = {p, weights, factor, w1, 0};
     pthread_t helper;
     if (pthread_create(&helper, NULL, run_factor_job, &job) != 0) return 1;
-    int status = factorise_range(p, values, factor, w0, 0, p->split);
+    int status = factorise_range(p, weights, factor, w0, 0, p->split);
     pthread_join(helper, NULL);
     if (status != 0) return status;
     if (job.status != 0) return job.status;
@@ -211,7 +215,7 @@ int gc_factorise(const gc_plan *p, const double *values, double *factor, gc_work
     w0->stack_fronts[w0->depth] = w1->stack_fronts[0];
     ++w0->depth;
     w0->top += size;
-    return factorise_range(p, values, factor, w0, p->top, p->n_fronts);
+    return factorise_range(p, weights, factor, w0, p->top, p->n_fronts);
 }
 
 static void forward_range(const gc_plan *p, const double *factor, double *x, double *work, int first, int last) {

@@ -3,7 +3,7 @@
 CHOLMOD is a general sparse solver: on this 2-D lattice most of its time goes to bookkeeping
 around thousands of small supernodes. Here the pattern is a fixed grid, so everything that
 depends only on it is worked out once per image shape, in numpy: the nested-dissection tree of
-fronts (ordering.py), each front's variables, where each matrix value lands in its front and
+fronts (ordering.py), each front's variables, where each edge weight lands in its front and
 where each front's update lands in its parent. The per-frame numeric work (assemble, extend-add,
 dense partial Cholesky through BLAS / LAPACK, triangular solves) is a small C kernel,
 grid_cholesky.c. The arithmetic is that of any Cholesky factorisation in float64, so the solution
@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .lattice import LatticePattern
+from .lattice import LatticePattern, family_offsets, incident_edges, inner_edges
 from .ordering import dissection_fronts, front_boundary
 
 SOURCE = Path(__file__).with_name("grid_cholesky.c")
@@ -38,14 +38,16 @@ CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-fno-math-errno", "-pthre
 _BUILD_LOCK = threading.Lock()
 
 _F64 = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
-_INT_P, _LONG_P, _DOUBLE_P = ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_long), ctypes.POINTER(ctypes.c_double)
+_INT_P = ctypes.POINTER(ctypes.c_int)
+_LONG_P = ctypes.POINTER(ctypes.c_long)
+_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
 
 
 class _Plan(ctypes.Structure):
     """gc_plan of grid_cholesky.c: the pattern-only arrays (kept alive by the GridCholesky)."""
 
     _fields_ = [("n_fronts", ctypes.c_int)] + [
-        (name, _INT_P) for name in ("sep", "bnd", "asm_ptr", "asm_slot", "asm_pos", "ext_ptr", "ext_rel", "run_ptr",
+        (name, _INT_P) for name in ("sep", "bnd", "asm_ptr", "asm_src", "asm_pos", "ext_ptr", "ext_rel", "run_ptr",
                                     "run_start", "run_dst", "n_children", "vars_ptr", "vars")
     ] + [("factor_ptr", _LONG_P), ("split", ctypes.c_int), ("top", ctypes.c_int), ("n_owned_b", ctypes.c_int),
          ("n_shared_b", ctypes.c_int), ("owned_b", _INT_P), ("shared_b", _INT_P)]
@@ -138,8 +140,10 @@ def kernel_available() -> bool:
 class GridCholesky:
     """Solves A x = b for the lower-triangular CSC pattern of one LatticePattern (not thread-safe).
 
-    Same interface as solver.LaplacianSolver: `factorise(values)`, `apply_inverse(rhs)`,
-    `solve(values, rhs)`. Raises KernelUnavailable if the C kernel cannot be built.
+    `factorise(weights)`, `apply_inverse(rhs)`, `solve(weights, rhs)`, like solver.LaplacianSolver
+    but fed the image's edge weights (the flat buffer of lattice.edge_weight_buffer) instead of
+    the matrix values: the kernel adds up the diagonal itself. Raises KernelUnavailable if the C
+    kernel cannot be built.
     `threads` = 2 factorises and solves the two halves of the image (the two subtrees below the
     first cut) at once on two threads; the result equals `threads` = 1 to ~1e-15 (only the
     order of one sum in the forward solve differs).
@@ -184,27 +188,36 @@ class GridCholesky:
 
     def _assembly(self, pattern: LatticePattern, owner: np.ndarray, elimination: np.ndarray,
                   variables: list[np.ndarray], size: np.ndarray) -> None:
-        """Front and in-front position (column-major, lower triangle, see gc_factorise) of every CSC value slot."""
+        """Where each edge weight goes: front and in-front position (column-major, lower triangle)
+        of each entry of A, and its sources in the flat weight buffer (gc_plan's asm_* arrays)."""
+        height, width = pattern.height, pattern.width
+        # Position of every CSC slot of A in its front.
         i, j = pattern.rows, pattern.cols
-        n_fronts = len(variables)
-        front = np.minimum(owner[i], owner[j])  # the front that eliminates the first of the two
-        slots = np.argsort(front, kind="stable")
-        bounds = np.searchsorted(front[slots], np.arange(n_fronts + 1))
-        positions = np.empty(slots.size, dtype=np.int64)
+        slot_front = np.minimum(owner[i], owner[j])  # the front that eliminates the first of the two
+        slot_pos = np.empty(i.size, dtype=np.int64)
+        order = np.argsort(slot_front, kind="stable")
+        bounds = np.searchsorted(slot_front[order], np.arange(len(variables) + 1))
         sep, bnd = self._arrays["sep"], self._arrays["bnd"]
-        for f in range(n_fronts):
-            ks = slots[bounds[f] : bounds[f + 1]]
+        for f in range(len(variables)):
+            ks = order[bounds[f] : bounds[f + 1]]
             keys = elimination[variables[f]]  # ascending: separator first, boundary sorted
             pi = np.searchsorted(keys, elimination[i[ks]])
             pj = np.searchsorted(keys, elimination[j[ks]])
             row, col = np.maximum(pi, pj), np.minimum(pi, pj)
             s, b = int(sep[f]), int(bnd[f])
             # column < s: block P (m x s); else block Q (b x b), encoded as -1 - index
-            positions[bounds[f] : bounds[f + 1]] = np.where(
-                col < s, row + col * size[f], -1 - ((row - s) + (col - s) * b))
-        self._arrays["asm_ptr"] = bounds.astype(np.int32)
-        self._arrays["asm_slot"] = slots.astype(np.int32)
-        self._arrays["asm_pos"] = positions.astype(np.int32)
+            slot_pos[ks] = np.where(col < s, row + col * size[f], -1 - ((row - s) + (col - s) * b))
+        # Sources: + each incident edge's weight into the diagonal, - an inner edge's off the diagonal.
+        unknown, edge = incident_edges(height, width)
+        slots = [pattern.diag_slot[unknown]] + list(pattern.offdiag_slot)
+        sources = [edge] + [-1 - inner for inner in inner_edges(height, width)]
+        slot, src = np.concatenate(slots), np.concatenate(sources)
+        by_front = np.argsort(slot_front[slot], kind="stable")
+        slot, src = slot[by_front], src[by_front]
+        self._arrays["asm_ptr"] = np.searchsorted(slot_front[slot], np.arange(len(variables) + 1)).astype(np.int32)
+        self._arrays["asm_src"] = src.astype(np.int32)
+        self._arrays["asm_pos"] = slot_pos[slot].astype(np.int32)
+        self._n_weights = int(family_offsets(height, width)[-1])
 
     def _extend_add(self, fronts: list, elimination: np.ndarray, variables: list[np.ndarray]) -> np.ndarray:
         """Positions of each front's boundary variables in its parent, and the update stack's size.
@@ -282,13 +295,13 @@ class GridCholesky:
         """The two workspace arguments of the kernel (the second is unused with one thread)."""
         return ctypes.byref(self._workspaces[0]), ctypes.byref(self._workspaces[-1])
 
-    def factorise(self, values: np.ndarray) -> None:
-        """Numeric Cholesky factorisation of A with new lower-triangle values (CSC slot order)."""
-        vals = np.ascontiguousarray(values, dtype=np.float64)
-        if vals.shape != (self.pattern.rows.size,):
-            raise ValueError(f"expected {self.pattern.rows.size} matrix values, got shape {vals.shape}")
+    def factorise(self, weights: np.ndarray) -> None:
+        """Numeric Cholesky factorisation of A for new edge weights (lattice.edge_weight_buffer)."""
+        flat = np.ascontiguousarray(weights, dtype=np.float64)
+        if flat.shape != (self._n_weights,):
+            raise ValueError(f"expected {self._n_weights} edge weights, got shape {flat.shape}")
         self._factorised = False
-        status = self._lib.gc_factorise(ctypes.byref(self._plan), vals, self._factor, *self._workspace_pair(),
+        status = self._lib.gc_factorise(ctypes.byref(self._plan), flat, self._factor, *self._workspace_pair(),
                                         self.threads)
         if status == 1:
             raise RuntimeError("could not start the second factorisation thread")
@@ -308,7 +321,7 @@ class GridCholesky:
             raise RuntimeError("could not start the second solve thread")
         return x
 
-    def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        """Refactorise with new lower-triangle values and return x = A^-1 rhs."""
-        self.factorise(values)
+    def solve(self, weights: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """Refactorise for new edge weights and return x = A^-1 rhs."""
+        self.factorise(weights)
         return self.apply_inverse(rhs)

@@ -41,32 +41,95 @@ def edge_differences(image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     return vertical, diagonal, anti, horizontal
 
 
-def edge_weights(
-    image: np.ndarray, beta: float, gamma: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Random-walk weights exp(-beta s) + 1e-5 on the four edge families of a (weighted) image.
+def family_shapes(height: int, width: int) -> tuple[tuple[int, int], ...]:
+    """Shapes of the four edge families (vertical, diagonal, anti-diagonal, horizontal) of an H x W image."""
+    return ((height - 1, width), (height - 1, width - 1), (height - 1, width - 1), (height, width - 1))
 
-    s is the reference's normalisation: differences scaled by their maximum, gamma added on the
-    diagonal, anti-diagonal and horizontal edges, scaled by the new maximum (the reference
-    normalises together with the zero diagonal entries of its Laplacian, so the minimum is 0 and
-    min-max reduces to s / (max(s) + eps)).
+
+def family_offsets(height: int, width: int) -> np.ndarray:
+    """Start of each family in the flat weight buffer (and its total length last), int64 (5,)."""
+    return np.cumsum([0] + [a * b for a, b in family_shapes(height, width)]).astype(np.int64)
+
+
+def split_families(flat: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The four family arrays (views) of a flat weight buffer of an H x W image."""
+    bounds = family_offsets(height, width)
+    shapes = family_shapes(height, width)
+    return tuple(flat[bounds[k] : bounds[k + 1]].reshape(shapes[k]) for k in range(4))  # type: ignore[return-value]
+
+
+def edge_weight_exponents(image: np.ndarray, beta: float, gamma: float) -> np.ndarray:
+    """-beta s of all edges of a (weighted) image, in one array (see edge_weight_buffer).
+
+    The four families back to back (vertical, diagonal, anti-diagonal, horizontal; each
+    row-major in the shapes of family_shapes). s is the reference's normalisation: differences
+    scaled by their maximum, gamma added on the diagonal, anti-diagonal and horizontal edges,
+    scaled by the new maximum (the reference normalises together with the zero diagonal entries
+    of its Laplacian, so the minimum is 0 and min-max reduces to s / (max(s) + eps)).
     """
     h, w = image.shape
-    sizes = ((h - 1) * w, (h - 1) * (w - 1), (h - 1) * (w - 1), h * (w - 1))
-    shapes = ((h - 1, w), (h - 1, w - 1), (h - 1, w - 1), (h, w - 1))
-    flat = np.empty(sum(sizes))  # the four families back to back, worked on in place
-    bounds = np.cumsum((0,) + sizes)
-    views = [flat[bounds[k] : bounds[k + 1]].reshape(shapes[k]) for k in range(4)]
-    for view, diff in zip(views, edge_differences(image)):
+    bounds = family_offsets(h, w)
+    flat = np.empty(int(bounds[-1]))  # worked on in place
+    for view, diff in zip(split_families(flat, h, w), edge_differences(image)):
         view[...] = diff
     first_max = float(flat.max()) if flat.size else 0.0
     flat /= first_max + EPS
     flat[bounds[1] :] += gamma  # diagonal, anti-diagonal and horizontal edges
     second_max = max(0.0, float(flat.max())) if flat.size else 0.0
     flat *= -beta / (second_max + EPS)
-    np.exp(flat, out=flat)
-    flat += WEIGHT_FLOOR
-    return tuple(views)  # type: ignore[return-value]
+    return flat
+
+
+def exponentiate(exponents: np.ndarray) -> None:
+    """Turn exponents -beta s into weights exp(-beta s) + 1e-5, in place (any slice of the buffer)."""
+    np.exp(exponents, out=exponents)
+    exponents += WEIGHT_FLOOR
+
+
+def edge_weight_buffer(image: np.ndarray, beta: float, gamma: float) -> np.ndarray:
+    """Random-walk weights exp(-beta s) + 1e-5 of all edges of a (weighted) image, in one array."""
+    flat = edge_weight_exponents(image, beta, gamma)
+    exponentiate(flat)
+    return flat
+
+
+def edge_weights(
+    image: np.ndarray, beta: float, gamma: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """edge_weight_buffer split into its four family arrays (vertical, diagonal, anti, horizontal)."""
+    return split_families(edge_weight_buffer(image, beta, gamma), *image.shape)
+
+
+def incident_edges(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(unknown, edge) pairs: every edge at every unknown pixel, seeds' edges included.
+
+    `edge` indexes the flat weight buffer; the weighted degree of unknown u (the diagonal of A) is
+    the sum of the weights of its pairs. int64 arrays of equal length.
+    """
+    offsets = family_offsets(height, width)
+    rr, cc = np.meshgrid(np.arange(height), np.arange(width), indexing="ij")
+    unknown = (rr - 1) * width + cc
+    pairs_u, pairs_e = [], []
+    # (family, shape of the family, pixel offsets of its two ends from the edge's [r, c])
+    ends = [(0, (0, 0), (1, 0)), (1, (0, 0), (1, 1)), (2, (0, 1), (1, 0)), (3, (0, 0), (0, 1))]
+    for family, first, second in ends:
+        fh, fw = family_shapes(height, width)[family]
+        er, ec = np.meshgrid(np.arange(fh), np.arange(fw), indexing="ij")
+        edge = offsets[family] + er * fw + ec
+        for dr, dc in (first, second):
+            pr, pc = er + dr, ec + dc
+            inside = (pr >= 1) & (pr <= height - 2)
+            pairs_u.append(unknown[pr[inside], pc[inside]])
+            pairs_e.append(edge[inside])
+    return np.concatenate(pairs_u).astype(np.int64), np.concatenate(pairs_e).astype(np.int64)
+
+
+def inner_edges(height: int, width: int) -> list[np.ndarray]:
+    """Per family, the flat-buffer indices of the edges between two unknowns (the order of offdiag_slot)."""
+    offsets = family_offsets(height, width)
+    # Rows 1 .. fh-2 of each family (the slices family[1:-1] of LatticePattern.values).
+    return [offsets[k] + fw + np.arange(max(fh - 2, 0) * fw, dtype=np.int64)
+            for k, (fh, fw) in enumerate(family_shapes(height, width))]
 
 
 def weighted_degree(weights: tuple[np.ndarray, ...], shape: tuple[int, int]) -> np.ndarray:
@@ -84,13 +147,14 @@ def weighted_degree(weights: tuple[np.ndarray, ...], shape: tuple[int, int]) -> 
     return deg
 
 
-def source_rhs(weights: tuple[np.ndarray, ...], width: int) -> np.ndarray:
-    """Right-hand side on the unknowns' first row (image row 1): weight to the source row, (W,)."""
+def system_rhs(weights: tuple[np.ndarray, ...], height: int, width: int) -> np.ndarray:
+    """Right-hand side b, float64 ((H-2) W,): each unknown's weight to the source row (only image row 1 has any)."""
     vertical, diagonal, anti, _ = weights
-    rhs = vertical[0].copy()
+    rhs = np.zeros((height - 2) * width)
+    rhs[:width] = vertical[0]
     if width > 1:
-        rhs[1:] += diagonal[0]
-        rhs[:-1] += anti[0]
+        rhs[1:width] += diagonal[0]
+        rhs[: width - 1] += anti[0]
     return rhs
 
 
@@ -127,9 +191,7 @@ class LatticePattern:
         vals[self.offdiag_slot[1]] = -diagonal[1:-1].ravel()
         vals[self.offdiag_slot[2]] = -anti[1:-1].ravel()
         vals[self.offdiag_slot[3]] = -horizontal[1:-1].ravel()
-        rhs = np.zeros(self.n_unknowns)
-        rhs[:w] = source_rhs(weights, w)
-        return vals, rhs
+        return vals, system_rhs(weights, h, w)
 
 
 def _inner_edge_ends(h: int, w: int) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -27,13 +27,15 @@ downsample 2 on speckled images, so it does not meet the 1e-3 target.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import cv2
 import numpy as np
 
 from .exact import assemble_map, system_values
-from .image import check_image, check_parameters
-from .lattice import lattice_pattern
+from .image import attenuated_image, check_image, check_parameters
 from .grid_cholesky import GridCholesky, kernel_available
+from .lattice import edge_weight_exponents, exponentiate, lattice_pattern, split_families, system_rhs
 from .solver import LaplacianSolver
 
 SOLVERS = ("auto", "grid", "cholmod")
@@ -70,6 +72,8 @@ class ConfidenceMapper:
         self.downsample, self.threads = int(downsample), int(threads)
         self.solver = "grid" if solver == "grid" or (solver == "auto" and kernel_available()) else "cholmod"
         self._solver: GridCholesky | LaplacianSolver | None = None
+        # With 2 threads, a second thread for the numpy work that splits in halves (idle between frames).
+        self._helper = ThreadPoolExecutor(1, "confidence_helper") if self.threads == 2 else None
         self._last_input: np.ndarray | None = None
         self._last_map: np.ndarray | None = None
         self.solves = 0
@@ -91,8 +95,19 @@ class ConfidenceMapper:
         if self._solver is None or self._solver.pattern is not pattern:
             self._solver = (GridCholesky(pattern, threads=self.threads) if self.solver == "grid"
                             else LaplacianSolver(pattern))
-        values, rhs = system_values(img, self.alpha, self.beta, self.gamma)
         self.solves += 1
+        if isinstance(self._solver, GridCholesky):
+            weights = edge_weight_exponents(attenuated_image(img, self.alpha), self.beta, self.gamma)
+            if self._helper is None:
+                exponentiate(weights)
+            else:  # the exponentials are the costliest numpy step: half on each thread (numpy drops the GIL)
+                half = weights.size // 2
+                other = self._helper.submit(exponentiate, weights[:half])
+                exponentiate(weights[half:])
+                other.result()
+            rhs = system_rhs(split_families(weights, *img.shape), *img.shape)
+            return assemble_map(self._solver.solve(weights, rhs), img.shape)
+        values, rhs = system_values(img, self.alpha, self.beta, self.gamma)
         return assemble_map(self._solver.solve(values, rhs), img.shape)
 
     def _downsampled(self, img: np.ndarray) -> np.ndarray:
