@@ -28,21 +28,12 @@ EPS = float(np.finfo(np.float64).eps)
 WEIGHT_FLOOR = 1e-5
 
 
-def edge_differences(image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Absolute intensity differences on the four edge families (vertical, diagonal, anti, horizontal).
-
-    Shapes: (H-1, W), (H-1, W-1), (H-1, W-1), (H, W-1); entry [r, c] is the edge whose upper-left
-    end is pixel (r, c) (for the anti-diagonal: the edge (r, c+1)-(r+1, c)).
-    """
-    vertical = np.abs(image[1:, :] - image[:-1, :])
-    diagonal = np.abs(image[1:, 1:] - image[:-1, :-1])
-    anti = np.abs(image[1:, :-1] - image[:-1, 1:])
-    horizontal = np.abs(image[:, 1:] - image[:, :-1])
-    return vertical, diagonal, anti, horizontal
-
-
 def family_shapes(height: int, width: int) -> tuple[tuple[int, int], ...]:
-    """Shapes of the four edge families (vertical, diagonal, anti-diagonal, horizontal) of an H x W image."""
+    """Shapes of the four edge families (vertical, diagonal, anti-diagonal, horizontal) of an H x W image.
+
+    (H-1, W), (H-1, W-1), (H-1, W-1), (H, W-1); entry [r, c] is the edge whose upper-left end is
+    pixel (r, c) (for the anti-diagonal: the edge (r, c+1)-(r+1, c)).
+    """
     return ((height - 1, width), (height - 1, width - 1), (height - 1, width - 1), (height, width - 1))
 
 
@@ -70,8 +61,12 @@ def edge_weight_exponents(image: np.ndarray, beta: float, gamma: float) -> np.nd
     h, w = image.shape
     bounds = family_offsets(h, w)
     flat = np.empty(int(bounds[-1]))  # worked on in place
-    for view, diff in zip(split_families(flat, h, w), edge_differences(image)):
-        view[...] = diff
+    vertical, diagonal, anti, horizontal = split_families(flat, h, w)
+    np.subtract(image[1:, :], image[:-1, :], out=vertical)  # intensity differences along each edge
+    np.subtract(image[1:, 1:], image[:-1, :-1], out=diagonal)
+    np.subtract(image[1:, :-1], image[:-1, 1:], out=anti)
+    np.subtract(image[:, 1:], image[:, :-1], out=horizontal)
+    np.abs(flat, out=flat)
     first_max = float(flat.max()) if flat.size else 0.0
     flat /= first_max + EPS
     flat[bounds[1] :] += gamma  # diagonal, anti-diagonal and horizontal edges
