@@ -14,9 +14,9 @@ redoes only the numeric factorisation and the solve:
 - the lattice pattern, its value slots and the solver's symbolic work are built once per image
   shape and reused;
 - the solver is the lattice-specialised multifrontal Cholesky of grid_cholesky.py (~45 ms
-  factorisation + ~7 ms solve at 256 x 256 on one of this machine's cores, ~23 + 4 ms with
-  `threads` = 2) when its C kernel builds, else CHOLMOD with the nested-dissection order
-  (~70 ms + ~9 ms); `solver` picks one by name;
+  factorisation + ~7 ms solve at 256 x 256 on one of this machine's cores, ~25 + 4 ms with
+  `threads` = 2), fed the edge weights directly, when its C kernel builds; else CHOLMOD with
+  the nested-dissection order (~70 ms + ~9 ms); `solver` picks one by name;
 - a frame identical to the previous one returns the previous map without solving.
 
 ConfidenceMapPool (pool.py) runs one mapper per worker, several frames at once.
