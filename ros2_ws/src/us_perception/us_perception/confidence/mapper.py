@@ -73,7 +73,8 @@ class ConfidenceMapper:
         self.solver = "grid" if solver == "grid" or (solver == "auto" and kernel_available()) else "cholmod"
         self._solver: GridCholesky | LaplacianSolver | None = None
         # With 2 threads, a second thread for the numpy work that splits in halves (idle between frames).
-        self._helper = ThreadPoolExecutor(1, "confidence_helper") if self.threads == 2 else None
+        two = self.threads == 2 and self.solver == "grid"
+        self._helper = ThreadPoolExecutor(1, "confidence_helper") if two else None
         self._last_input: np.ndarray | None = None
         self._last_map: np.ndarray | None = None
         self.solves = 0
