@@ -66,8 +66,15 @@ def nested_dissection_order(rows: int, cols: int, leaf_size: int = 16) -> np.nda
 def front_boundary(front: Front, rows: int, cols: int) -> np.ndarray:
     """Row-major indices of the unknowns just outside the front's rectangle (8-neighbourhood), unsorted."""
     r0, r1, c0, c1 = front.rect
-    ring_rows = np.arange(max(r0 - 1, 0), min(r1 + 1, rows))
-    ring_cols = np.arange(max(c0 - 1, 0), min(c1 + 1, cols))
-    rr, cc = np.meshgrid(ring_rows, ring_cols, indexing="ij")
-    outside = (rr < r0) | (rr >= r1) | (cc < c0) | (cc >= c1)
-    return (rr[outside] * cols + cc[outside]).astype(np.int64)
+    span = np.arange(max(c0 - 1, 0), min(c1 + 1, cols))  # the rows above and below, corners included
+    side_rows = np.arange(r0, r1) * cols
+    parts = [np.zeros(0, dtype=np.int64)]
+    if r0 > 0:
+        parts.append((r0 - 1) * cols + span)
+    if r1 < rows:
+        parts.append(r1 * cols + span)
+    if c0 > 0:
+        parts.append(side_rows + (c0 - 1))
+    if c1 < cols:
+        parts.append(side_rows + c1)
+    return np.concatenate(parts).astype(np.int64)
