@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -99,6 +101,7 @@ def test_mapper_solvers_give_the_same_map_and_bad_names_are_refused() -> None:
     grid, cholmod = ConfidenceMapper(solver="grid"), ConfidenceMapper(solver="cholmod")
     threaded = ConfidenceMapper(threads=2)
     assert (grid.solver, cholmod.solver, ConfidenceMapper().solver) == ("grid", "cholmod", "grid")
+    assert ConfidenceMapper().threads == min(2, len(os.sched_getaffinity(0)))  # default: both cores when there are two
     for frame in frames:
         assert np.abs(grid(frame) - cholmod(frame)).max() <= 1e-10
         assert np.abs(grid(frame) - confidence_map(frame)).max() <= 1e-10
@@ -111,7 +114,7 @@ def test_mapper_solvers_give_the_same_map_and_bad_names_are_refused() -> None:
 
 def test_pool_maps_a_stream_in_order_exactly_like_one_mapper() -> None:
     frames = list(bmode_stream(7, StreamSpec(height=64, width=64, seed=6)))
-    expected = [ConfidenceMapper()(frame) for frame in frames]
+    expected = [ConfidenceMapper(threads=1)(frame) for frame in frames]  # the pool's workers run 1 thread each
     with ConfidenceMapPool(workers=2) as pool:
         assert (pool.solver, pool.backend) == ("grid", "thread")
         maps = list(pool.map(frames))

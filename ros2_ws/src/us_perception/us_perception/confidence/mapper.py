@@ -27,6 +27,7 @@ downsample 2 on speckled images, so it does not meet the 1e-3 target.
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import ThreadPoolExecutor
 
 import cv2
@@ -47,7 +48,8 @@ class ConfidenceMapper:
     With downsample == 1 the result equals `confidence_map` to solver round-off (~1e-10).
     `solver`: "grid" (grid_cholesky.py; RuntimeError if its C kernel cannot be built), "cholmod",
     or "auto" (grid if it builds, else cholmod). `threads` (1 or 2): cores the grid solver uses
-    for one frame (the two image halves at once); CHOLMOD always uses one.
+    for one frame (the two image halves at once); None (default) takes 2 when this process may
+    run on at least 2 cores. CHOLMOD always uses one.
     Not thread-safe: use one mapper per thread.
     """
 
@@ -58,15 +60,17 @@ class ConfidenceMapper:
         gamma: float = 0.05,
         downsample: int = 1,
         solver: str = "auto",
-        threads: int = 1,
+        threads: int | None = None,
     ) -> None:
         self.alpha, self.beta, self.gamma = check_parameters(alpha, beta, gamma)
         if int(downsample) != downsample or downsample < 1:
             raise ValueError(f"downsample must be an integer >= 1, got {downsample}")
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got '{solver}'")
+        if threads is None:
+            threads = 2 if len(os.sched_getaffinity(0)) >= 2 else 1
         if threads not in (1, 2):
-            raise ValueError(f"threads must be 1 or 2, got {threads}")
+            raise ValueError(f"threads must be 1, 2 or None, got {threads}")
         if solver == "grid" and not kernel_available():
             raise RuntimeError("solver 'grid' needs its C kernel, which could not be built (see grid_cholesky.py)")
         self.downsample, self.threads = int(downsample), int(threads)

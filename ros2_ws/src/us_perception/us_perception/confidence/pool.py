@@ -5,7 +5,8 @@ between frames), and one factorisation runs on one core. So the way to use the s
 the target machine is to work on two frames at once: `ConfidenceMapPool` keeps a
 `ConfidenceMapper` in each of `workers` workers and hands each frame to a free one. Throughput is
 ~`workers` times that of one mapper (as long as there are free cores); the latency of one frame
-stays that of one solve. Maps are bit-identical to `ConfidenceMapper`'s.
+stays that of one solve. Maps are bit-identical to those of a `ConfidenceMapper` with the same
+`threads` (1 by default here: the workers already use the cores).
 
 The workers are threads when the solver is "grid": its C kernel runs without the GIL (ctypes
 releases it), as do numpy's large array operations. With "cholmod" they are processes, since
