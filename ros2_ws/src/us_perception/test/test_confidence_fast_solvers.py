@@ -166,3 +166,25 @@ def test_without_the_kernel_auto_falls_back_to_cholmod_and_grid_is_refused(monke
     assert np.abs(fallback(frame) - confidence_map(frame)).max() <= 1e-12
     with pytest.raises(RuntimeError, match="C kernel"):
         ConfidenceMapper(solver="grid")
+
+
+def test_plans_are_cached_on_disk_and_a_damaged_file_is_rebuilt(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("US_PERCEPTION_CACHE", str(tmp_path))
+    grid_cholesky.plan_arrays.cache_clear()
+    try:
+        built = grid_cholesky.plan_arrays(20, 18)
+        files = list((tmp_path / "plans").glob("grid-plan-20x18-*.npz"))
+        assert len(files) == 1 and [p.name for p in (tmp_path / "plans").iterdir()] == [files[0].name]
+        grid_cholesky.plan_arrays.cache_clear()
+        loaded = grid_cholesky.plan_arrays(20, 18)
+        assert loaded.keys() == built.keys() and all(np.array_equal(loaded[k], built[k]) for k in built)
+        assert not loaded["vars"].flags.writeable
+        files[0].write_bytes(b"not a zip file")
+        grid_cholesky.plan_arrays.cache_clear()
+        rebuilt = grid_cholesky.plan_arrays(20, 18)
+        assert all(np.array_equal(rebuilt[k], built[k]) for k in built)
+        weights, values, rhs = _system(np.random.default_rng(3).random((20, 18)))
+        pattern = lattice_pattern(20, 18)
+        assert np.abs(GridCholesky(pattern).solve(weights, rhs) - LaplacianSolver(pattern).solve(values, rhs)).max() < 1e-9
+    finally:
+        grid_cholesky.plan_arrays.cache_clear()

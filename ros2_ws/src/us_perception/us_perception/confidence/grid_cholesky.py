@@ -25,12 +25,13 @@ import os
 import subprocess
 import tempfile
 import threading
+import zipfile
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
-from .lattice import LatticePattern, family_offsets, incident_edges, inner_edges
+from .lattice import LatticePattern, family_offsets, incident_edges, inner_edges, lattice_pattern
 from .ordering import dissection_fronts, front_boundary
 
 SOURCE = Path(__file__).with_name("grid_cholesky.c")
@@ -137,23 +138,10 @@ def kernel_available() -> bool:
     return True
 
 
-class GridCholesky:
-    """Solves A x = b for the lower-triangular CSC pattern of one LatticePattern (not thread-safe).
+class _PlanBuilder:
+    """Works out the pattern-only arrays of gc_plan for one image shape (a few 100 ms at 256 x 256)."""
 
-    `factorise(weights)`, `apply_inverse(rhs)`, `solve(weights, rhs)`, like solver.LaplacianSolver
-    but fed the image's edge weights (the flat buffer of lattice.edge_weight_buffer) instead of
-    the matrix values: the kernel adds up the diagonal itself. Raises KernelUnavailable if the C
-    kernel cannot be built.
-    `threads` = 2 factorises and solves the two halves of the image (the two subtrees below the
-    first cut) at once on two threads; the result equals `threads` = 1 to ~1e-15 (only the
-    order of one sum in the forward solve differs).
-    """
-
-    def __init__(self, pattern: LatticePattern, leaf_size: int = 16, threads: int = 1) -> None:
-        if threads not in (1, 2):
-            raise ValueError(f"threads must be 1 or 2, got {threads}")
-        self._lib = _kernel()
-        self.pattern, self.threads = pattern, threads
+    def __init__(self, pattern: LatticePattern, leaf_size: int) -> None:
         rows, cols = pattern.height - 2, pattern.width
         fronts = dissection_fronts(rows, cols, leaf_size)
         n = pattern.n_unknowns
@@ -167,7 +155,7 @@ class GridCholesky:
             variables.append(np.concatenate([front.separator, boundary[np.argsort(elimination[boundary])]]))
         sep = np.array([f.separator.size for f in fronts], dtype=np.int32)
         size = np.array([v.size for v in variables], dtype=np.int64)
-        self._arrays: dict[str, np.ndarray] = {}  # everything the C plan points into
+        self._arrays: dict[str, np.ndarray] = {}
         a = self._arrays
         a["sep"], a["bnd"] = sep, (size - sep).astype(np.int32)
         a["vars_ptr"] = np.concatenate([[0], np.cumsum(size)]).astype(np.int32)
@@ -176,15 +164,14 @@ class GridCholesky:
         a["n_children"] = np.array([f.n_children for f in fronts], dtype=np.int32)
         self._assembly(pattern, owner, elimination, variables, size)
         parent = self._extend_add(fronts, elimination, variables)
-        split, top = self._halves(fronts, parent, variables)
-        self._plan = _Plan(n_fronts=len(fronts), split=split, top=top, n_owned_b=a["owned_b"].size,
-                           n_shared_b=a["shared_b"].size, factor_ptr=_pointer(a["factor_ptr"], _LONG_P))
-        for name, _ in _Plan._fields_:
-            if name in a and name != "factor_ptr":
-                setattr(self._plan, name, _pointer(a[name], _INT_P))
-        self._factor = np.empty(int(a["factor_ptr"][-1]))
-        self._workspaces = [self._workspace(k, int(size.max()), n) for k in range(threads)]
-        self._factorised = False
+        a["split_top"] = np.array(self._halves(fronts, parent, variables), dtype=np.int64)
+        a["stack_size"] = np.array(self._stack_size, dtype=np.int64)
+        a["n_weights"] = np.array(self._n_weights, dtype=np.int64)
+
+    @property
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The plan's arrays by name (the gc_plan fields, plus split_top, stack_size, n_weights)."""
+        return self._arrays
 
     def _assembly(self, pattern: LatticePattern, owner: np.ndarray, elimination: np.ndarray,
                   variables: list[np.ndarray], size: np.ndarray) -> None:
@@ -272,6 +259,70 @@ class GridCholesky:
         self._arrays["owned_b"] = owned.astype(np.int32)
         self._arrays["shared_b"] = np.setdiff1d(touched, owned).astype(np.int32)
         return split, top
+
+def _source_digest() -> str:
+    """Hash of the code a cached plan depends on (a changed ordering or layout invalidates it)."""
+    here = Path(__file__).parent
+    text = b"".join((here / name).read_bytes() for name in ("ordering.py", "lattice.py", "grid_cholesky.py"))
+    return hashlib.sha256(text).hexdigest()[:16]
+
+
+@lru_cache(maxsize=4)
+def plan_arrays(height: int, width: int, leaf_size: int = 16) -> dict[str, np.ndarray]:
+    """The (read-only) plan of an H x W image: from memory, else from the disk cache, else built and saved."""
+    path = cache_dir() / "plans" / f"grid-plan-{height}x{width}-leaf{leaf_size}-{_source_digest()}.npz"
+    arrays: dict[str, np.ndarray] | None = None
+    if path.is_file():
+        try:
+            with np.load(path) as stored:
+                arrays = {name: stored[name] for name in stored.files}
+        except (OSError, ValueError, zipfile.BadZipFile):
+            arrays = None  # unreadable (a partial write by an older version, a full disk): rebuild it
+    if arrays is None:
+        arrays = _PlanBuilder(lattice_pattern(height, width), leaf_size).arrays
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(suffix=".npz", dir=path.parent)
+            with os.fdopen(fd, "wb") as out:
+                np.savez(out, **arrays)
+            os.replace(tmp, path)  # atomic: concurrent builders never see a partial file
+        except OSError:
+            pass  # a read-only cache only costs the rebuild next time
+    for array in arrays.values():
+        array.setflags(write=False)
+    return arrays
+
+
+class GridCholesky:
+    """Solves A x = b for the lower-triangular CSC pattern of one LatticePattern (not thread-safe).
+
+    `factorise(weights)`, `apply_inverse(rhs)`, `solve(weights, rhs)`, like solver.LaplacianSolver
+    but fed the image's edge weights (the flat buffer of lattice.edge_weight_buffer) instead of
+    the matrix values: the kernel adds up the diagonal itself. Raises KernelUnavailable if the C
+    kernel cannot be built.
+    `threads` = 2 factorises and solves the two halves of the image (the two subtrees below the
+    first cut) at once on two threads; the result equals `threads` = 1 to ~1e-15 (only the
+    order of one sum in the forward solve differs).
+    """
+
+    def __init__(self, pattern: LatticePattern, leaf_size: int = 16, threads: int = 1) -> None:
+        if threads not in (1, 2):
+            raise ValueError(f"threads must be 1 or 2, got {threads}")
+        self._lib = _kernel()
+        self.pattern, self.threads = pattern, threads
+        self._arrays = dict(plan_arrays(pattern.height, pattern.width, leaf_size))  # what the C plan points into
+        a = self._arrays
+        split, top = (int(v) for v in a["split_top"])
+        self._stack_size, self._n_weights = int(a["stack_size"]), int(a["n_weights"])
+        self._plan = _Plan(n_fronts=a["sep"].size, split=split, top=top, n_owned_b=a["owned_b"].size,
+                           n_shared_b=a["shared_b"].size, factor_ptr=_pointer(a["factor_ptr"], _LONG_P))
+        for name, _ in _Plan._fields_:
+            if name in a and name != "factor_ptr":
+                setattr(self._plan, name, _pointer(a[name], _INT_P))
+        self._factor = np.empty(int(a["factor_ptr"][-1]))
+        self._workspaces = [self._workspace(k, int(np.diff(a["vars_ptr"]).max()), pattern.n_unknowns)
+                            for k in range(threads)]
+        self._factorised = False
 
     def _workspace(self, k: int, max_size: int, n: int) -> _Workspace:
         """Thread k's buffers (kept alive in self._arrays); thread 1 also holds the solve's copy of x."""

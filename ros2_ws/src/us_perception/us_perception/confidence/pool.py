@@ -56,7 +56,7 @@ class ConfidenceMapPool:
     `workers` frames in flight; calling the pool maps one image and waits (thread-safe, so
     `workers` threads calling it keep all workers busy). Use as a context manager or `close()`.
     `image_shape` (H, W), if known, has each worker build its solver for that shape as it starts
-    (about a second at 256 x 256 for the grid solver) instead of on its first frame. `threads`
+    instead of on its first frame. `threads`
     is each worker's ConfidenceMapper(threads=...): workers x threads cores in all.
     """
 
