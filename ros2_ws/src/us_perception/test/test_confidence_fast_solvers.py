@@ -57,6 +57,18 @@ def test_two_threads_give_the_one_thread_solution(shape: tuple[int, int]) -> Non
         GridCholesky(pattern, threads=3)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("shape", [(3, 1), (4, 1), (3, 6), (9, 8), (101, 37), (256, 256)])
+def test_kernel_edge_weights_are_the_numpy_ones_bit_for_bit(shape: tuple[int, int], threads: int) -> None:
+    rng = np.random.default_rng(shape[0] * 31 + shape[1])
+    solver = GridCholesky(lattice_pattern(*shape), threads=threads)
+    for image in (rng.random(shape) * 255.0, np.full(shape, 7.0)):  # speckle, and a flat image (ptp = 0)
+        expected = edge_weight_buffer(attenuated_image(image, 1.5), 60.0, 0.1)
+        assert np.array_equal(solver.edge_weights(image, 1.5, 60.0, 0.1), expected)
+    with pytest.raises(ValueError):
+        solver.edge_weights(np.zeros((shape[0] + 1, shape[1])), 2.0, 90.0, 0.05)
+
+
 def test_grid_cholesky_refactorises_frame_after_frame() -> None:
     pattern = lattice_pattern(96, 96)
     solver = GridCholesky(pattern)

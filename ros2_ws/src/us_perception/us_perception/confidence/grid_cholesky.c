@@ -17,6 +17,7 @@
  * Fortran interface), so nothing is linked at build time. Small fronts use plain loops: a BLAS
  * call costs more than the arithmetic there.
  */
+#include <math.h>
 #include <pthread.h>
 #include <string.h>
 
@@ -291,5 +292,122 @@ int gc_solve(const gc_plan *p, const double *factor, double *x, int n, gc_worksp
     if (pthread_create(&helper, NULL, run_solve_job, &back) != 0) return 1;
     backward_range(p, factor, x, w0->work, 0, p->split);
     pthread_join(helper, NULL);
+    return 0;
+}
+
+/* ---- Edge weights of an image, fused and on up to two threads (the fast mode's input) ----
+ * The same arithmetic, in the same order, as image.attenuated_image + lattice.edge_weight_buffer:
+ * a = (x - min) / (ptp + eps) * attenuation[row]; d = |a(p) - a(q)| per edge family (vertical,
+ * diagonal, anti-diagonal, horizontal, row-major, back to back in `out`); d /= max d + eps; gamma
+ * added on the last three families; w = exp(d * (-beta / (max d + eps))) + floor. */
+
+typedef struct weights_job {
+    int height, width, part, parts;
+    const double *image, *attenuation;
+    double *scratch, *out;
+    double beta, gamma, eps, floor;
+    double lo, hi, first_max, second_max;  /* this part's reductions */
+    pthread_barrier_t *barrier;
+    struct weights_job *all;
+} weights_job;
+
+static void share(weights_job *job) {
+    if (job->parts > 1) pthread_barrier_wait(job->barrier);
+}
+
+static void *run_weights_job(void *arg) {
+    weights_job *job = arg;
+    int h = job->height, w = job->width;
+    long n_pixels = (long)h * w;
+    long sizes[4] = {(long)(h - 1) * w, (long)(h - 1) * (w - 1), (long)(h - 1) * (w - 1), (long)h * (w - 1)};
+    long total = sizes[0] + sizes[1] + sizes[2] + sizes[3];
+    long p0 = n_pixels * job->part / job->parts, p1 = n_pixels * (job->part + 1) / job->parts;
+    long e0 = total * job->part / job->parts, e1 = total * (job->part + 1) / job->parts;
+    weights_job *jobs = job->all;
+    /* 1. image range */
+    double lo = job->image[p0], hi = job->image[p0];
+    for (long k = p0; k < p1; ++k) {
+        double v = job->image[k];
+        lo = v < lo ? v : lo;
+        hi = v > hi ? v : hi;
+    }
+    job->lo = lo;
+    job->hi = hi;
+    share(job);
+    for (int k = 0; k < job->parts; ++k) {
+        lo = jobs[k].lo < lo ? jobs[k].lo : lo;
+        hi = jobs[k].hi > hi ? jobs[k].hi : hi;
+    }
+    /* 2. attenuated image */
+    double range = (hi - lo) + job->eps;
+    for (long k = p0; k < p1; ++k) job->scratch[k] = (job->image[k] - lo) / range * job->attenuation[k / w];
+    share(job);
+    /* 3. differences, their maximum: this part takes its share of the rows of each family */
+    const double *a = job->scratch;
+    double first = 0.0, *d = job->out;
+    int shapes[4][2] = {{h - 1, w}, {h - 1, w - 1}, {h - 1, w - 1}, {h, w - 1}};
+    for (int family = 0; family < 4; ++family) {
+        int fh = shapes[family][0], fw = shapes[family][1];
+        int r0 = (int)((long)fh * job->part / job->parts), r1 = (int)((long)fh * (job->part + 1) / job->parts);
+        for (int r = r0; r < r1; ++r) {
+            const double *up = a + (long)r * w, *down = a + (long)(r + 1) * w;
+            double *row = d + (long)r * fw;
+            for (int c = 0; c < fw; ++c) {
+                double diff;
+                switch (family) {
+                    case 0: diff = down[c] - up[c]; break;
+                    case 1: diff = down[c + 1] - up[c]; break;
+                    case 2: diff = down[c] - up[c + 1]; break;
+                    default: diff = up[c + 1] - up[c]; break;
+                }
+                diff = diff < 0.0 ? -diff : diff;
+                row[c] = diff;
+                first = diff > first ? diff : first;
+            }
+        }
+        d += (long)fh * fw;
+    }
+    job->first_max = first;
+    share(job);
+    for (int k = 0; k < job->parts; ++k) first = jobs[k].first_max > first ? jobs[k].first_max : first;
+    /* 4. normalise, gamma, the new maximum */
+    double scale = first + job->eps, second = 0.0;
+    for (long k = e0; k < e1; ++k) {
+        double s = job->out[k] / scale;
+        if (k >= sizes[0]) s += job->gamma;
+        job->out[k] = s;
+        second = s > second ? s : second;
+    }
+    job->second_max = second;
+    share(job);
+    for (int k = 0; k < job->parts; ++k) second = jobs[k].second_max > second ? jobs[k].second_max : second;
+    /* 5. weights */
+    double factor = -job->beta / (second + job->eps);
+    for (long k = e0; k < e1; ++k) job->out[k] = exp(job->out[k] * factor) + job->floor;
+    return NULL;
+}
+
+/* Returns 0, or 1 if the second thread could not be started (nothing is written then). */
+int gc_edge_weights(int height, int width, const double *image, const double *attenuation, double beta,
+                    double gamma, double eps, double floor_weight, double *scratch, double *out, int threads) {
+    weights_job jobs[2];
+    pthread_barrier_t barrier;
+    int parts = threads >= 2 ? 2 : 1;
+    if (parts == 2 && pthread_barrier_init(&barrier, NULL, 2) != 0) parts = 1;
+    for (int k = 0; k < parts; ++k)
+        jobs[k] = (weights_job){height, width, k, parts, image, attenuation, scratch, out, beta, gamma, eps,
+                                floor_weight, 0, 0, 0, 0, &barrier, jobs};
+    if (parts == 1) {
+        run_weights_job(&jobs[0]);
+        return 0;
+    }
+    pthread_t helper;
+    if (pthread_create(&helper, NULL, run_weights_job, &jobs[1]) != 0) {
+        pthread_barrier_destroy(&barrier);
+        return 1;
+    }
+    run_weights_job(&jobs[0]);
+    pthread_join(helper, NULL);
+    pthread_barrier_destroy(&barrier);
     return 0;
 }

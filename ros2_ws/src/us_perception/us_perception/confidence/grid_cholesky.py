@@ -31,11 +31,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .lattice import LatticePattern, family_offsets, incident_edges, inner_edges, lattice_pattern
+from .image import attenuation_profile
+from .lattice import EPS, WEIGHT_FLOOR, LatticePattern, family_offsets, incident_edges, inner_edges, lattice_pattern
 from .ordering import dissection_fronts, front_boundary
 
 SOURCE = Path(__file__).with_name("grid_cholesky.c")
 CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-fno-math-errno", "-pthread")
+LDLIBS = ("-lm",)
 _BUILD_LOCK = threading.Lock()
 
 _F64 = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
@@ -108,7 +110,7 @@ def _compile(target: Path) -> None:
 def _kernel() -> ctypes.CDLL:
     from scipy.linalg import cython_blas, cython_lapack
 
-    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS).encode()).hexdigest()[:16]
+    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS + LDLIBS).encode()).hexdigest()[:16]
     target = cache_dir() / f"grid_cholesky-{digest}.so"
     with _BUILD_LOCK:
         if not target.exists():
@@ -124,6 +126,9 @@ def _kernel() -> ctypes.CDLL:
     workspace = ctypes.POINTER(_Workspace)
     lib.gc_factorise.restype = ctypes.c_int
     lib.gc_factorise.argtypes = [ctypes.POINTER(_Plan), _F64, _F64, workspace, workspace, ctypes.c_int]
+    lib.gc_edge_weights.restype = ctypes.c_int
+    lib.gc_edge_weights.argtypes = [ctypes.c_int, ctypes.c_int, _F64, _F64, ctypes.c_double, ctypes.c_double,
+                                    ctypes.c_double, ctypes.c_double, _F64, _F64, ctypes.c_int]
     lib.gc_solve.restype = ctypes.c_int
     lib.gc_solve.argtypes = [ctypes.POINTER(_Plan), _F64, _F64, ctypes.c_int, workspace, workspace, ctypes.c_int]
     return lib
@@ -320,6 +325,7 @@ class GridCholesky:
             if name in a and name != "factor_ptr":
                 setattr(self._plan, name, _pointer(a[name], _INT_P))
         self._factor = np.empty(int(a["factor_ptr"][-1]))
+        self._scratch = np.empty(pattern.height * pattern.width)  # the attenuated image, for edge_weights
         self._workspaces = [self._workspace(k, int(np.diff(a["vars_ptr"]).max()), pattern.n_unknowns)
                             for k in range(threads)]
         self._factorised = False
@@ -345,6 +351,18 @@ class GridCholesky:
     def _workspace_pair(self) -> tuple[object, object]:
         """The two workspace arguments of the kernel (the second is unused with one thread)."""
         return ctypes.byref(self._workspaces[0]), ctypes.byref(self._workspaces[-1])
+
+    def edge_weights(self, image: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarray:
+        """lattice.edge_weight_buffer(image.attenuated_image(image, alpha), beta, gamma), computed by the
+        kernel on this solver's threads (a checked float64 image of the pattern's shape)."""
+        img = np.ascontiguousarray(image, dtype=np.float64)
+        if img.shape != (self.pattern.height, self.pattern.width):
+            raise ValueError(f"expected a {self.pattern.height} x {self.pattern.width} image, got {img.shape}")
+        out = np.empty(self._n_weights)
+        if self._lib.gc_edge_weights(img.shape[0], img.shape[1], img, attenuation_profile(img.shape[0], float(alpha)),
+                                     beta, gamma, EPS, WEIGHT_FLOOR, self._scratch, out, self.threads) != 0:
+            raise RuntimeError("could not start the second edge-weight thread")
+        return out
 
     def factorise(self, weights: np.ndarray) -> None:
         """Numeric Cholesky factorisation of A for new edge weights (lattice.edge_weight_buffer)."""

@@ -35,9 +35,9 @@ def check_image(image: np.ndarray) -> np.ndarray:
 
 
 @lru_cache(maxsize=8)
-def _attenuation(height: int, alpha: float) -> np.ndarray:
+def attenuation_profile(height: int, alpha: float) -> np.ndarray:
+    """1 - exp(-alpha d) for d = linspace(0, 1, height), float64 (height,) (read-only, cached)."""
     profile = 1.0 - np.exp(-alpha * np.linspace(0.0, 1.0, height, dtype=np.float64))
-    profile = profile.reshape(-1, 1)
     profile.setflags(write=False)
     return profile
 
@@ -46,7 +46,7 @@ def attenuated_image(image: np.ndarray, alpha: float) -> np.ndarray:
     """Min-max normalised image times the depth weighting 1 - exp(-alpha d), float64 (H, W)."""
     low = image.min()
     normalised = (image - low) / (np.ptp(image) + EPS)
-    return normalised * _attenuation(image.shape[0], float(alpha))
+    return normalised * attenuation_profile(image.shape[0], float(alpha))[:, None]
 
 
 def check_parameters(alpha: float, beta: float, gamma: float) -> tuple[float, float, float]:

@@ -49,14 +49,15 @@ def split_families(flat: np.ndarray, height: int, width: int) -> tuple[np.ndarra
     return tuple(flat[bounds[k] : bounds[k + 1]].reshape(shapes[k]) for k in range(4))  # type: ignore[return-value]
 
 
-def edge_weight_exponents(image: np.ndarray, beta: float, gamma: float) -> np.ndarray:
-    """-beta s of all edges of a (weighted) image, in one array (see edge_weight_buffer).
+def edge_weight_buffer(image: np.ndarray, beta: float, gamma: float) -> np.ndarray:
+    """Random-walk weights exp(-beta s) + 1e-5 of all edges of a (weighted) image, in one array.
 
     The four families back to back (vertical, diagonal, anti-diagonal, horizontal; each
     row-major in the shapes of family_shapes). s is the reference's normalisation: differences
     scaled by their maximum, gamma added on the diagonal, anti-diagonal and horizontal edges,
     scaled by the new maximum (the reference normalises together with the zero diagonal entries
     of its Laplacian, so the minimum is 0 and min-max reduces to s / (max(s) + eps)).
+    grid_cholesky.c's gc_edge_weights does the same arithmetic in C for the fast mode.
     """
     h, w = image.shape
     bounds = family_offsets(h, w)
@@ -72,19 +73,8 @@ def edge_weight_exponents(image: np.ndarray, beta: float, gamma: float) -> np.nd
     flat[bounds[1] :] += gamma  # diagonal, anti-diagonal and horizontal edges
     second_max = max(0.0, float(flat.max())) if flat.size else 0.0
     flat *= -beta / (second_max + EPS)
-    return flat
-
-
-def exponentiate(exponents: np.ndarray) -> None:
-    """Turn exponents -beta s into weights exp(-beta s) + 1e-5, in place (any slice of the buffer)."""
-    np.exp(exponents, out=exponents)
-    exponents += WEIGHT_FLOOR
-
-
-def edge_weight_buffer(image: np.ndarray, beta: float, gamma: float) -> np.ndarray:
-    """Random-walk weights exp(-beta s) + 1e-5 of all edges of a (weighted) image, in one array."""
-    flat = edge_weight_exponents(image, beta, gamma)
-    exponentiate(flat)
+    np.exp(flat, out=flat)
+    flat += WEIGHT_FLOOR
     return flat
 
 

@@ -28,15 +28,14 @@ downsample 2 on speckled images, so it does not meet the 1e-3 target.
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
 
 from .exact import assemble_map, system_values
-from .image import attenuated_image, check_image, check_parameters
+from .image import check_image, check_parameters
 from .grid_cholesky import GridCholesky, kernel_available
-from .lattice import edge_weight_exponents, exponentiate, lattice_pattern, split_families, system_rhs
+from .lattice import lattice_pattern, split_families, system_rhs
 from .solver import LaplacianSolver
 
 SOLVERS = ("auto", "grid", "cholmod")
@@ -76,9 +75,6 @@ class ConfidenceMapper:
         self.downsample, self.threads = int(downsample), int(threads)
         self.solver = "grid" if solver == "grid" or (solver == "auto" and kernel_available()) else "cholmod"
         self._solver: GridCholesky | LaplacianSolver | None = None
-        # With 2 threads, a second thread for the numpy work that splits in halves (idle between frames).
-        two = self.threads == 2 and self.solver == "grid"
-        self._helper = ThreadPoolExecutor(1, "confidence_helper") if two else None
         self._last_input: np.ndarray | None = None
         self._last_map: np.ndarray | None = None
         self.solves = 0
@@ -102,14 +98,7 @@ class ConfidenceMapper:
                             else LaplacianSolver(pattern))
         self.solves += 1
         if isinstance(self._solver, GridCholesky):
-            weights = edge_weight_exponents(attenuated_image(img, self.alpha), self.beta, self.gamma)
-            if self._helper is None:
-                exponentiate(weights)
-            else:  # the exponentials are the costliest numpy step: half on each thread (numpy drops the GIL)
-                half = weights.size // 2
-                other = self._helper.submit(exponentiate, weights[:half])
-                exponentiate(weights[half:])
-                other.result()
+            weights = self._solver.edge_weights(img, self.alpha, self.beta, self.gamma)  # on its threads
             rhs = system_rhs(split_families(weights, *img.shape), *img.shape)
             return assemble_map(self._solver.solve(weights, rhs), img.shape)
         values, rhs = system_values(img, self.alpha, self.beta, self.gamma)
