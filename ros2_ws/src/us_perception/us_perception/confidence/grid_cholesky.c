@@ -31,7 +31,7 @@ static potrf_t blas_potrf;
 static trsm_t blas_trsm;
 static syrk_t blas_syrk;
 
-/* Fronts with m below this use the loops. */
+/* Fronts of at most this many variables use the loops. */
 #define SMALL_FRONT 48
 
 void gc_set_blas(potrf_t potrf, trsm_t trsm, syrk_t syrk) {
