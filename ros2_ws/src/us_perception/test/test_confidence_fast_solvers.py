@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 
 import numpy as np
@@ -57,14 +58,25 @@ def test_two_threads_give_the_one_thread_solution(shape: tuple[int, int]) -> Non
         GridCholesky(pattern, threads=3)
 
 
+# The kernel's edge weights against numpy's: the same formula, but exp() is the C library's (glibc:
+# < 1 ULP) in the kernel and numpy's own SIMD exp (AVX-512F, AVX2 or scalar builds, each within
+# ~3 ULP) in lattice.py, and a compiler may contract a * b + c into an FMA. Bit equality between
+# two implementations is not a property any compiler or libm promises; a few ULP is what two
+# faithful exp()s can differ by. 8 ULP (1.8e-15 relative) leaves room for both plus the final
+# rounding of "+ floor", and is still 10^8 times tighter than the 1e-3 the map has to meet.
+WEIGHT_MAX_ULP = 8
+
+
 @pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize("shape", [(3, 1), (4, 1), (3, 6), (9, 8), (101, 37), (256, 256)])
-def test_kernel_edge_weights_are_the_numpy_ones_bit_for_bit(shape: tuple[int, int], threads: int) -> None:
+def test_kernel_edge_weights_are_the_numpy_ones_to_a_few_ulp(shape: tuple[int, int], threads: int) -> None:
     rng = np.random.default_rng(shape[0] * 31 + shape[1])
     solver = GridCholesky(lattice_pattern(*shape), threads=threads)
     for image in (rng.random(shape) * 255.0, np.full(shape, 7.0)):  # speckle, and a flat image (ptp = 0)
         expected = edge_weight_buffer(attenuated_image(image, 1.5), 60.0, 0.1)
-        assert np.array_equal(solver.edge_weights(image, 1.5, 60.0, 0.1), expected)
+        got = solver.edge_weights(image, 1.5, 60.0, 0.1)
+        assert got.shape == expected.shape
+        np.testing.assert_array_max_ulp(got, expected, maxulp=WEIGHT_MAX_ULP)
     with pytest.raises(ValueError):
         solver.edge_weights(np.zeros((shape[0] + 1, shape[1])), 2.0, 90.0, 0.05)
 
@@ -99,6 +111,68 @@ def test_kernel_build_reports_a_missing_compiler(tmp_path, monkeypatch) -> None:
     with pytest.raises(KernelUnavailable, match="no C compiler"):
         grid_cholesky._compile(tmp_path / "kernel.so")
     assert not list(tmp_path.glob("*.so"))
+
+
+def test_cached_kernel_is_keyed_by_compiler_machine_and_target_isa(tmp_path) -> None:
+    key = grid_cholesky.kernel_build_key()
+    assert set(key) >= {"source_sha256", "flags", "compiler", "compiler_version", "machine", "target_isa"}
+    assert key["compiler_version"] and key["machine"]
+    assert "-march=native" not in key["flags"]  # a portable baseline: the cache may be shared between CPUs
+    _, path = grid_cholesky.load_kernel(tmp_path)
+    record = json.loads(path.with_suffix(".json").read_text())
+    assert record == key
+    flags = grid_cholesky.cpu_flags()
+    if flags is not None:
+        assert set(key["target_isa"]) <= flags  # the binary needs nothing this CPU lacks
+    assert grid_cholesky.load_kernel(tmp_path)[1] == path  # the same key: the cached binary is reused
+
+
+def test_a_kernel_built_for_another_cpu_or_compiler_is_never_loaded(tmp_path, monkeypatch) -> None:
+    real_key = grid_cholesky.kernel_build_key
+    _, native_path = grid_cholesky.load_kernel(tmp_path)
+    # Another CPU (AVX-512 targeted) with the same compiler: another file name, this one untouched.
+    foreign = dict(real_key(), target_isa=["avx", "avx2", "avx512f", "fma"])
+    monkeypatch.setattr(grid_cholesky, "kernel_build_key", lambda: foreign)
+    monkeypatch.setattr(grid_cholesky, "cpu_flags", lambda: frozenset({"sse", "sse2"}))  # ... which we lack
+    before = native_path.stat().st_mtime_ns
+    with pytest.raises(KernelUnavailable, match="lacks"):
+        grid_cholesky.load_kernel(tmp_path)
+    assert native_path.stat().st_mtime_ns == before
+    # A binary whose record names another compiler version (a shared cache, a copied file) is rebuilt.
+    monkeypatch.setattr(grid_cholesky, "kernel_build_key", real_key)
+    monkeypatch.setattr(grid_cholesky, "cpu_flags", lambda: None)
+    record = native_path.with_suffix(".json")
+    stale = dict(json.loads(record.read_text()), compiler_version="gcc 4.8 (another machine)")
+    record.write_text(json.dumps(stale))
+    native_path.unlink()  # (a new file: this process still maps the old one)
+    native_path.write_bytes(b"not a shared library")  # what a foreign binary could be: never loaded
+    lib, path = grid_cholesky.load_kernel(tmp_path)
+    assert path == native_path and json.loads(record.read_text()) == real_key()
+    assert native_path.read_bytes()[:4] == b"\x7fELF"  # rebuilt here
+    assert hasattr(lib, "gc_factorise")
+
+
+def test_kernel_blas_calls_use_one_blas_thread_and_restore_the_callers_setting() -> None:
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    pattern = lattice_pattern(40, 33)
+    weights, _, rhs = _system(np.random.default_rng(1).random((40, 33)) * 255.0)
+    solver = GridCholesky(pattern, threads=2)
+    seen: list[int] = []
+    original = solver._lib.gc_factorise
+
+    def spy(*args):
+        seen.extend(info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas")
+        return original(*args)
+
+    solver._lib = type("Spy", (), {"gc_factorise": staticmethod(spy), "gc_solve": solver._lib.gc_solve})()
+    with threadpool_limits(limits=2, user_api="blas"):  # a caller that wants threaded BLAS for its own work
+        before = [info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"]
+        solver.solve(weights, rhs)
+        after = [info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"]
+    assert 2 in before or os.cpu_count() == 1  # there is something to limit
+    assert seen and set(seen) == {1}
+    assert after == before
 
 
 def test_kernel_builds_into_the_cache_directory(tmp_path, monkeypatch) -> None:

@@ -11,17 +11,28 @@ equals CHOLMOD's to round-off (~1e-11 on confidence maps).
 
 The kernel is compiled on first use with the system C compiler (`cc`, override with $CC) into a
 cache directory ($US_PERCEPTION_CACHE, else $XDG_CACHE_HOME/us_perception, else
-~/.cache/us_perception), keyed by a hash of its source and flags, and loaded with ctypes.
+~/.cache/us_perception) and loaded with ctypes. It is built for the compiler's portable baseline
+(no -march=native: measured, native code gains nothing here, as the time goes to BLAS, which picks
+its kernels for the CPU at run time). The cache key is what the binary depends on
+(`kernel_build_key`): the source, the flags, the compiler and its version, the machine and the
+instruction-set extensions the compiler targets with those flags; a binary is loaded only when
+its recorded key equals this machine's and this CPU has every extension it was built for, so a
+cache shared between machines (a home directory, a Docker layer) never runs foreign code.
 BLAS / LAPACK come from scipy (scipy.linalg.cython_blas / cython_lapack), so nothing is linked
-at build time. `kernel_available()` says whether this worked; without a compiler the fast mode
-falls back to CHOLMOD (mapper.py).
+at build time; the kernel's BLAS calls run on one BLAS thread whatever the environment says
+(the kernel brings its own two threads; a threaded BLAS under them only contends).
+`kernel_available()` says whether this worked; without a compiler the fast mode falls back to
+CHOLMOD (mapper.py).
 """
 
 from __future__ import annotations
 
 import ctypes
 import hashlib
+import json
 import os
+import platform
+import re
 import subprocess
 import tempfile
 import threading
@@ -30,13 +41,14 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from .image import attenuation_profile
 from .lattice import EPS, WEIGHT_FLOOR, LatticePattern, family_offsets, incident_edges, inner_edges, lattice_pattern
 from .ordering import dissection_fronts, front_boundary
 
 SOURCE = Path(__file__).with_name("grid_cholesky.c")
-CFLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-fno-math-errno", "-pthread")
+CFLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno", "-pthread")
 LDLIBS = ("-lm",)
 _BUILD_LOCK = threading.Lock()
 
@@ -89,8 +101,67 @@ def _capsule_pointer(module: object, name: str) -> int:
     return int(get_pointer(capsule, get_name(capsule)))
 
 
+# Compiler macros that announce an instruction-set extension -> the CPU flag that provides it
+# (x86: /proc/cpuinfo "flags"; aarch64: "Features").
+_ISA_MACROS = {
+    "__SSE3__": "pni", "__SSSE3__": "ssse3", "__SSE4_1__": "sse4_1", "__SSE4_2__": "sse4_2", "__POPCNT__": "popcnt",
+    "__AVX__": "avx", "__AVX2__": "avx2", "__FMA__": "fma", "__F16C__": "f16c", "__BMI__": "bmi1", "__BMI2__": "bmi2",
+    "__LZCNT__": "abm", "__MOVBE__": "movbe", "__AVX512F__": "avx512f", "__AVX512BW__": "avx512bw",
+    "__AVX512CD__": "avx512cd", "__AVX512DQ__": "avx512dq", "__AVX512VL__": "avx512vl",
+    "__ARM_FEATURE_SVE": "sve", "__ARM_FEATURE_SVE2": "sve2", "__ARM_FEATURE_SHA3": "sha3",
+    "__ARM_FEATURE_DOTPROD": "asimddp", "__ARM_FEATURE_ATOMICS": "atomics",
+}
+
+
+def _compiler() -> str:
+    return os.environ.get("CC", "cc")
+
+
+def cpu_flags() -> frozenset[str] | None:
+    """This CPU's feature flags as Linux reports them (/proc/cpuinfo), or None where it cannot tell."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return None
+    match = re.search(r"^(?:flags|Features)\s*:\s*(.*)$", text, re.MULTILINE)
+    return frozenset(match.group(1).split()) if match else None
+
+
+def kernel_build_key() -> dict[str, object]:
+    """What the compiled kernel depends on: source, flags, compiler and version, machine, target ISA.
+
+    Returns:
+        A JSON-serialisable dict; its hash names the cached binary.
+
+    Raises:
+        KernelUnavailable: no working C compiler.
+    """
+    compiler = _compiler()
+    try:
+        version = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=30)
+        macros = subprocess.run([compiler, *CFLAGS, "-dM", "-E", "-x", "c", os.devnull],
+                                capture_output=True, text=True, timeout=30)
+    except (FileNotFoundError, PermissionError, subprocess.TimeoutExpired) as exc:
+        raise KernelUnavailable(f"no C compiler '{compiler}' to build {SOURCE.name}: {exc}") from exc
+    if version.returncode != 0 or macros.returncode != 0:
+        raise KernelUnavailable(f"'{compiler}' does not run: {(version.stderr or macros.stderr).strip()[:300]}")
+    defined = set(re.findall(r"^#define (\w+)", macros.stdout, re.MULTILINE))
+    return {
+        "source_sha256": hashlib.sha256(SOURCE.read_bytes()).hexdigest(),
+        "flags": list(CFLAGS + LDLIBS),
+        "compiler": compiler,
+        "compiler_version": version.stdout.strip().splitlines()[0] if version.stdout.strip() else "",
+        "machine": platform.machine(),
+        "target_isa": sorted(_ISA_MACROS[m] for m in defined if m in _ISA_MACROS),
+    }
+
+
+def _key_digest(key: dict[str, object]) -> str:
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def _compile(target: Path) -> None:
-    compiler = os.environ.get("CC", "cc")
+    compiler = _compiler()
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
     os.close(fd)
@@ -106,19 +177,49 @@ def _compile(target: Path) -> None:
             os.unlink(tmp)
 
 
+def load_kernel(directory: Path) -> tuple[ctypes.CDLL, Path]:
+    """Build (if needed) and load the kernel for this machine from the cache ``directory``.
+
+    The binary ``grid_cholesky-<key hash>.so`` sits beside a ``.json`` holding its build key; it is
+    rebuilt unless that record equals `kernel_build_key()` here, and never loaded when this CPU
+    lacks an extension it targets.
+
+    Returns:
+        The loaded library (BLAS not yet bound) and the path it was loaded from.
+
+    Raises:
+        KernelUnavailable: no compiler, the build failed, or the binary cannot run on this CPU.
+    """
+    key = kernel_build_key()
+    flags = cpu_flags()
+    missing = sorted(set(key["target_isa"]) - flags) if flags is not None else []  # type: ignore[arg-type]
+    if missing:
+        raise KernelUnavailable(f"{_compiler()} {' '.join(CFLAGS)} targets {', '.join(missing)}, "
+                                "which this CPU lacks; set CC to a compiler that targets this CPU")
+    target = directory / f"grid_cholesky-{_key_digest(key)}.so"
+    record = target.with_suffix(".json")
+    with _BUILD_LOCK:
+        try:
+            recorded = json.loads(record.read_text())
+        except (OSError, ValueError):
+            recorded = None
+        if recorded != key or not target.exists():
+            _compile(target)
+            fd, tmp = tempfile.mkstemp(suffix=".json", dir=directory)
+            with os.fdopen(fd, "w") as out:
+                json.dump(key, out, indent=1, sort_keys=True)
+            os.replace(tmp, record)
+    try:
+        return ctypes.CDLL(str(target)), target
+    except OSError as exc:
+        raise KernelUnavailable(f"cannot load {target}: {exc}") from exc
+
+
 @lru_cache(maxsize=1)
 def _kernel() -> ctypes.CDLL:
     from scipy.linalg import cython_blas, cython_lapack
 
-    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS + LDLIBS).encode()).hexdigest()[:16]
-    target = cache_dir() / f"grid_cholesky-{digest}.so"
-    with _BUILD_LOCK:
-        if not target.exists():
-            _compile(target)
-    try:
-        lib = ctypes.CDLL(str(target))
-    except OSError as exc:
-        raise KernelUnavailable(f"cannot load {target}: {exc}") from exc
+    lib, _ = load_kernel(cache_dir())
     lib.gc_set_blas.restype = None
     lib.gc_set_blas.argtypes = [ctypes.c_void_p] * 3
     lib.gc_set_blas(_capsule_pointer(cython_lapack, "dpotrf"), _capsule_pointer(cython_blas, "dtrsm"),
@@ -132,6 +233,12 @@ def _kernel() -> ctypes.CDLL:
     lib.gc_solve.restype = ctypes.c_int
     lib.gc_solve.argtypes = [ctypes.POINTER(_Plan), _F64, _F64, ctypes.c_int, workspace, workspace, ctypes.c_int]
     return lib
+
+
+@lru_cache(maxsize=1)
+def _blas_controller() -> ThreadpoolController:
+    """The BLAS libraries loaded in this process (scipy's, which the kernel calls), found once."""
+    return ThreadpoolController()
 
 
 def kernel_available() -> bool:
@@ -370,8 +477,9 @@ class GridCholesky:
         if flat.shape != (self._n_weights,):
             raise ValueError(f"expected {self._n_weights} edge weights, got shape {flat.shape}")
         self._factorised = False
-        status = self._lib.gc_factorise(ctypes.byref(self._plan), flat, self._factor, *self._workspace_pair(),
-                                        self.threads)
+        with _blas_controller().limit(limits=1, user_api="blas"):  # restored on exit
+            status = self._lib.gc_factorise(ctypes.byref(self._plan), flat, self._factor, *self._workspace_pair(),
+                                            self.threads)
         if status == 1:
             raise RuntimeError("could not start the second factorisation thread")
         if status != 0:
@@ -385,8 +493,10 @@ class GridCholesky:
         x = np.array(rhs, dtype=np.float64, copy=True).ravel()
         if x.size != self.pattern.n_unknowns:
             raise ValueError(f"expected a right-hand side of {self.pattern.n_unknowns} values, got {x.size}")
-        if self._lib.gc_solve(ctypes.byref(self._plan), self._factor, x, x.size, *self._workspace_pair(),
-                              self.threads) != 0:
+        with _blas_controller().limit(limits=1, user_api="blas"):
+            status = self._lib.gc_solve(ctypes.byref(self._plan), self._factor, x, x.size, *self._workspace_pair(),
+                                        self.threads)
+        if status != 0:
             raise RuntimeError("could not start the second solve thread")
         return x
 
