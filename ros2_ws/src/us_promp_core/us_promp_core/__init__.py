@@ -42,14 +42,21 @@ Every bad input raises ValueError naming the problem (ModelFileError, a ValueErr
 The method as implemented is described in docs/method.md.
 """
 from .basis import GaussianBasis, default_width
+from .conditionable import ConditionableModel
+from .defaults import INTERVAL_DEFAULTS, IPROMP_DEFAULTS
 from .interaction_promp import IProMP
 from .interval_promp import IntervalIProMP
-from .model_file import FORMAT_NAME, FORMAT_VERSION, ModelFileError, load_model
+from .loading import MODEL_CLASSES, load_model
+from .model_file import FORMAT_NAME, FORMAT_VERSION, ModelFileError
 from .phase_estimation import maximum_likelihood_duration
 
 __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
+    "INTERVAL_DEFAULTS",
+    "IPROMP_DEFAULTS",
+    "MODEL_CLASSES",
+    "ConditionableModel",
     "GaussianBasis",
     "IProMP",
     "IntervalIProMP",

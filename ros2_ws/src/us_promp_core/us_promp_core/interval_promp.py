@@ -3,7 +3,8 @@ fitted on the same demonstrations, blended per dimension by an adaptive factor a
 
     crisp y*_d(z) = alpha_d * upper_d(z) + (1 - alpha_d) * lower_d(z)                 (eq. 22)
 
-Adaptive law (eq. 23, READING-NOTES reading), applied before each observation (z, y) in turn:
+Adaptive law (eq. 23, reading Delta y* as the one-step prediction error; docs/method.md), applied
+before each observation (z, y) in turn:
     u, l   = upper and lower predicted means at z (conditioned on the earlier observations)
     Delta  = y - (alpha * u + (1 - alpha) * l)         on the observed dimensions
     alpha_d <- clip(alpha_d + gamma * Delta_d * (u_d - l_d) / var_d, 0, 1)   (observed d)
@@ -15,41 +16,35 @@ value (``"fixed"``). Then both models are conditioned on (z, y).
 """
 from __future__ import annotations
 
-import os
 from typing import Any
 
 import numpy as np
 
 from .basis import default_width
-from .interaction_promp import IProMP, dim_variance_of
-from .model_file import ModelFileContent, ModelFileError, read_model_file, write_model_file
-from .phase_estimation import maximum_likelihood_duration
-from .validation import (
-    demo_durations,
-    demonstrations,
-    dim_names_tuple,
-    finite_array,
-    noise_covariance,
-    observed_dims_tuple,
-    phases_array,
-    positive_int,
-    positive_scalar,
-    times_array,
-    values_array,
-)
+from .conditionable import ConditionableModel, FitInput
+from .defaults import INTERVAL_DEFAULTS
+from .fitted_state import ConditioningState, DemoStatistics, frozen
+from .interaction_promp import IProMP
+from .model_file import ModelFileContent, ModelFileError
+from .validation import finite_array, positive_int, positive_scalar
 
 UNOBSERVED_ALPHA_MODES = ("mean", "fixed")
 
 
-class IntervalIProMP:
+class IntervalIProMP(ConditionableModel):
     """Upper and lower iProMPs with an adaptive per-dimension blend alpha.
 
-    Parameters (all keyword):
+    Conditioning is always one observation at a time (alpha adapts before each). Defaults are
+    defaults.INTERVAL_DEFAULTS (chosen by cross-validation in the simulation study).
+
+    Args:
         n_basis: N Gaussians per dimension (both models).
-        upper_width, lower_width: basis standard deviations (phase units), upper >= lower;
-            defaults 4.0 and 0.5 times the centre spacing 1 / (N - 1) (chosen by cross-validation
-            on training demonstrations in the simulation study, results/study/selected_params.json).
-        upper_ridge, lower_ridge: ridge factors of the two models (>= 0).
+        upper_width: basis standard deviation of the upper model (phase units), >= lower_width;
+            default INTERVAL_DEFAULTS.upper_width times the centre spacing 1 / (N - 1).
+        lower_width: basis standard deviation of the lower model (phase units); default
+            INTERVAL_DEFAULTS.lower_width times the centre spacing.
+        upper_ridge: ridge factor of the upper model (>= 0).
+        lower_ridge: ridge factor of the lower model (>= 0).
         cov_reg: relative weight-covariance regularisation of both models (see IProMP).
         gamma: adaptation gain (> 0, dimensionless, see the module docstring).
         alpha0: initial alpha of every dimension, in [0, 1].
@@ -58,20 +53,26 @@ class IntervalIProMP:
 
     def __init__(
         self,
-        n_basis: int = 15,
+        n_basis: int = INTERVAL_DEFAULTS.n_basis,
         upper_width: float | None = None,
         lower_width: float | None = None,
-        upper_ridge: float = 1e-6,
-        lower_ridge: float = 1e-6,
-        cov_reg: float = 1e-5,
-        gamma: float = 100.0,
-        alpha0: float = 0.5,
+        upper_ridge: float = INTERVAL_DEFAULTS.upper_ridge,
+        lower_ridge: float = INTERVAL_DEFAULTS.lower_ridge,
+        cov_reg: float = INTERVAL_DEFAULTS.cov_reg,
+        gamma: float = INTERVAL_DEFAULTS.gamma,
+        alpha0: float = INTERVAL_DEFAULTS.alpha0,
         unobserved_alpha: str = "mean",
     ) -> None:
         n_basis = positive_int(n_basis, "n_basis")
         spacing = default_width(n_basis)
-        upper_width = 4.0 * spacing if upper_width is None else positive_scalar(upper_width, "upper_width")
-        lower_width = 0.5 * spacing if lower_width is None else positive_scalar(lower_width, "lower_width")
+        if upper_width is None:
+            upper_width = INTERVAL_DEFAULTS.upper_width * spacing
+        else:
+            upper_width = positive_scalar(upper_width, "upper_width")
+        if lower_width is None:
+            lower_width = INTERVAL_DEFAULTS.lower_width * spacing
+        else:
+            lower_width = positive_scalar(lower_width, "lower_width")
         if upper_width < lower_width:
             raise ValueError(
                 f"upper_width ({upper_width:g}) must be >= lower_width ({lower_width:g}): the upper "
@@ -89,81 +90,41 @@ class IntervalIProMP:
         self._alpha_history: np.ndarray | None = None  # (k + 1, D): alpha before/after each observation
 
     # ------------------------------------------------------------------ fitting
-    def fit(
-        self,
-        demos: Any,
-        observed_dims: Any,
-        dim_names: Any = None,
-        durations: Any = None,
-        sample_rate: Any = None,
-    ) -> IntervalIProMP:
-        """Fit the upper and lower models on the same demos (arguments as IProMP.fit); alpha is
-        reset to alpha0. Returns self."""
-        arrays = demonstrations(demos)
-        n_dims = arrays[0].shape[1]
-        checked = (
-            arrays,
-            observed_dims_tuple(observed_dims, n_dims),
-            dim_names_tuple(dim_names, n_dims),
-            demo_durations(durations, sample_rate, [demo.shape[0] for demo in arrays]),
-            dim_variance_of(arrays),
-        )
-        self._upper._fit_checked(*checked)
-        self._lower._fit_checked(*checked)
-        history = np.full((1, n_dims), self._alpha0)
-        history.flags.writeable = False
-        self._alpha_history = history
-        return self
+    def _fit_checked(self, fit_input: FitInput) -> None:
+        self._upper._fit_checked(fit_input)
+        self._lower._fit_checked(fit_input)
+        self._alpha_history = frozen(np.full((1, len(fit_input.dim_names)), self._alpha0))
 
-    def _require_fitted(self) -> np.ndarray:
+    def _fit_statistics(self) -> DemoStatistics | None:
+        return None if self._alpha_history is None else self._upper._fit_statistics()
+
+    def _conditioning_state(self) -> ConditioningState:
+        return self._upper._conditioning_state()
+
+    def _history(self) -> np.ndarray:
+        """alpha_history; ValueError if not fitted."""
         if self._alpha_history is None:
-            raise ValueError("IntervalIProMP is not fitted: call fit(demos, observed_dims) first")
+            raise self._not_fitted()
         return self._alpha_history
 
     def _with(self, upper: IProMP, lower: IProMP, alpha_history: np.ndarray) -> IntervalIProMP:
-        model = object.__new__(IntervalIProMP)
+        """A new model with these parts and this model's hyper-parameters."""
+        model = object.__new__(type(self))
         model._upper, model._lower = upper, lower
         model._gamma, model._alpha0, model._unobserved_alpha = self._gamma, self._alpha0, self._unobserved_alpha
-        alpha_history.flags.writeable = False
-        model._alpha_history = alpha_history
+        model._alpha_history = frozen(alpha_history)
         return model
 
-    def prior(self) -> IntervalIProMP:
-        """The fitted, unconditioned model (alpha back to alpha0)."""
-        history = self._require_fitted()
-        return self._with(self._upper.prior(), self._lower.prior(), np.full((1, history.shape[1]), self._alpha0))
+    def _prior(self) -> IntervalIProMP:
+        """The fitted, unconditioned model, alpha back to alpha0."""
+        n_dims = self._history().shape[1]
+        return self._with(self._upper.prior(), self._lower.prior(), np.full((1, n_dims), self._alpha0))
 
     # ------------------------------------------------------------------ conditioning
-    def condition(self, phases: Any, values: Any, noise: Any) -> IntervalIProMP:
-        """A new model conditioned on the observations one at a time, in the given order, with
-        alpha adapted before each (module docstring). Arguments as IProMP.condition."""
-        self._require_fitted()
-        n_observed = len(self.observed_dims)
-        checked_phases = phases_array(phases)
-        checked_values = values_array(values, checked_phases.size, n_observed)
-        return self._conditioned(checked_phases, checked_values, noise_covariance(noise, n_observed))
-
-    def condition_on_times(
-        self, times: Any, values: Any, noise: Any, duration: Any = None, duration_range: Any = None
+    def _condition_checked(
+        self, phases: np.ndarray, values: np.ndarray, noise_cov: np.ndarray, duration: float | None
     ) -> IntervalIProMP:
-        """Condition on observations at ``times`` (s since the start); the duration is given or,
-        by default, estimated by maximum likelihood (estimate_duration)."""
-        self._require_fitted()
-        n_observed = len(self.observed_dims)
-        checked_times = times_array(times)
-        checked_values = values_array(values, checked_times.size, n_observed)
-        noise_cov = noise_covariance(noise, n_observed)
-        if duration is None:
-            duration = self._estimate_duration_checked(checked_times, checked_values, noise_cov, duration_range)
-        else:
-            duration = positive_scalar(duration, "duration")
-        phases = phases_array(checked_times / duration, "times / duration")
-        return self._conditioned(phases, checked_values, noise_cov, duration)
-
-    def _conditioned(
-        self, phases: np.ndarray, values: np.ndarray, noise_cov: np.ndarray, duration: float | None = None
-    ) -> IntervalIProMP:
-        history = self._require_fitted()
+        history = self._history()
         observed = np.asarray(self.observed_dims)
         unobserved = np.asarray(self.unobserved_dims)
         scale = self._upper.dim_variance[observed]
@@ -172,8 +133,8 @@ class IntervalIProMP:
         new_rows = np.empty((phases.size, alpha.size))
         for row in range(phases.size):
             phase = phases[row : row + 1]
-            upper_psi = upper._basis.evaluate_unchecked(phase)
-            lower_psi = lower._basis.evaluate_unchecked(phase)
+            upper_psi = upper._basis_rows(phase)
+            lower_psi = lower._basis_rows(phase)
             upper_mean = upper._mean_from_basis(upper_psi)[0, observed]
             lower_mean = lower._mean_from_basis(lower_psi)[0, observed]
             crisp = alpha[observed] * upper_mean + (1.0 - alpha[observed]) * lower_mean
@@ -187,79 +148,68 @@ class IntervalIProMP:
             new_rows[row] = alpha
         return self._with(upper, lower, np.concatenate([history, new_rows]))
 
-    # ------------------------------------------------------------------ likelihood, phase
-    def log_likelihood(self, phases: Any, values: Any, noise: Any = 0.0) -> float:
-        """a * upper.log_likelihood + (1 - a) * lower.log_likelihood, with a the mean alpha of
-        the observed dimensions (a geometric blend of the two likelihoods, as the means blend)."""
-        self._require_fitted()
-        n_observed = len(self.observed_dims)
-        checked_phases = phases_array(phases)
-        checked_values = values_array(values, checked_phases.size, n_observed)
-        return self._log_likelihood_checked(checked_phases, checked_values, noise_covariance(noise, n_observed))
-
+    # ------------------------------------------------------------------ likelihood
     def _log_likelihood_checked(self, phases: np.ndarray, values: np.ndarray, noise_cov: np.ndarray) -> float:
+        """a * upper log-likelihood + (1 - a) * lower log-likelihood, a the mean alpha of the
+        observed dimensions (a geometric blend of the two likelihoods, as the means blend)."""
         blend = float(self.alpha[np.asarray(self.observed_dims)].mean())
         upper = self._upper._log_likelihood_checked(phases, values, noise_cov)
         lower = self._lower._log_likelihood_checked(phases, values, noise_cov)
         return blend * upper + (1.0 - blend) * lower
 
-    def estimate_duration(
-        self, times: Any, values: Any, noise: Any = 0.0, duration_range: Any = None, n_grid: int = 41
-    ) -> float:
-        """Maximum-likelihood duration (s), as IProMP.estimate_duration with this model's
-        log_likelihood."""
-        self._require_fitted()
-        n_observed = len(self.observed_dims)
-        checked_times = times_array(times)
-        checked_values = values_array(values, checked_times.size, n_observed)
-        return self._estimate_duration_checked(
-            checked_times, checked_values, noise_covariance(noise, n_observed), duration_range, n_grid
-        )
-
-    def _estimate_duration_checked(
-        self, times: np.ndarray, values: np.ndarray, noise_cov: np.ndarray, duration_range: Any, n_grid: int = 41
-    ) -> float:
-        return maximum_likelihood_duration(
-            lambda phases: self._log_likelihood_checked(phases, values, noise_cov),
-            times,
-            self._upper._duration_range(duration_range),
-            n_grid,
-        )
-
     # ------------------------------------------------------------------ prediction
     def basis(self, phases: Any, which: str = "upper") -> np.ndarray:
-        """Basis (len, N) of the ``which`` ("upper" or "lower") model at ``phases``."""
+        """Basis functions of one of the two models.
+
+        Args:
+            phases: (len,) in [0, 1].
+            which: "upper" or "lower".
+
+        Returns:
+            Psi (len, N), read-only.
+        """
         if which not in ("upper", "lower"):
             raise ValueError(f"which must be 'upper' or 'lower', got {which!r}")
         return (self._upper if which == "upper" else self._lower).basis(phases)
 
-    def mean_trajectory(self, phases: Any) -> np.ndarray:
+    def _mean_checked(self, phases: np.ndarray) -> np.ndarray:
         """Crisp prediction alpha * upper + (1 - alpha) * lower per dimension, (len, D)."""
         alpha = self.alpha
-        checked = phases_array(phases)
-        upper = self._upper._mean_from_basis(self._upper._basis.evaluate_unchecked(checked))
-        lower = self._lower._mean_from_basis(self._lower._basis.evaluate_unchecked(checked))
-        return alpha * upper + (1.0 - alpha) * lower
+        return alpha * self._upper._mean_checked(phases) + (1.0 - alpha) * self._lower._mean_checked(phases)
 
     def covariance_trajectory(self, phases: Any) -> np.ndarray:
-        """Crisp covariance per phase, (len, D, D): A C_upper A + B C_lower B with
-        A = diag(sqrt(alpha)), B = diag(sqrt(1 - alpha)); positive semidefinite, its diagonal the
-        alpha-weighted mean of the two variances (a choice: the paper blends only the means)."""
+        """Crisp covariance per phase: A C_upper A + B C_lower B with A = diag(sqrt(alpha)),
+        B = diag(sqrt(1 - alpha)); positive semidefinite, its diagonal the alpha-weighted mean of
+        the two variances (a choice: the paper blends only the means).
+
+        Args:
+            phases: (len,) in [0, 1].
+
+        Returns:
+            (len, D, D) (units^2).
+        """
+        checked = self._checked_phases(phases)
         alpha = self.alpha
-        checked = phases_array(phases)
         root_a, root_b = np.sqrt(alpha), np.sqrt(1.0 - alpha)
         upper = self._upper.covariance_trajectory(checked) * np.outer(root_a, root_a)
         lower = self._lower.covariance_trajectory(checked) * np.outer(root_b, root_b)
         return upper + lower
 
     def variance_trajectory(self, phases: Any) -> np.ndarray:
-        """Diagonal of covariance_trajectory, (len, D)."""
+        """Diagonal of covariance_trajectory.
+
+        Args:
+            phases: (len,) in [0, 1].
+
+        Returns:
+            (len, D) (units^2).
+        """
+        checked = self._checked_phases(phases)
         alpha = self.alpha
-        checked = phases_array(phases)
         upper, lower = self._upper.variance_trajectory(checked), self._lower.variance_trajectory(checked)
         return alpha * upper + (1.0 - alpha) * lower
 
-    # ------------------------------------------------------------------ properties
+    # ------------------------------------------------------------------ attributes
     @property
     def upper(self) -> IProMP:
         """The upper (wider basis) iProMP, conditioned like this model."""
@@ -273,7 +223,32 @@ class IntervalIProMP:
     @property
     def alpha(self) -> np.ndarray:
         """Current blend factor per dimension, (D,) in [0, 1] (read-only)."""
-        return self._require_fitted()[-1]
+        return self._history()[-1]
+
+    @property
+    def alpha_history(self) -> np.ndarray:
+        """Alpha before any observation, then after each, (k + 1, D) (read-only)."""
+        return self._history()
+
+    @property
+    def gamma(self) -> float:
+        """Adaptation gain."""
+        return self._gamma
+
+    @property
+    def alpha0(self) -> float:
+        """Initial alpha."""
+        return self._alpha0
+
+    @property
+    def unobserved_alpha(self) -> str:
+        """How the unobserved dimensions' alpha is set: "mean" or "fixed"."""
+        return self._unobserved_alpha
+
+    @property
+    def n_basis(self) -> int:
+        """N, basis functions per dimension (both models)."""
+        return self._upper.n_basis
 
     @property
     def weight_mean(self) -> np.ndarray:
@@ -296,86 +271,6 @@ class IntervalIProMP:
         sa, sb = np.sqrt(a), np.sqrt(1.0 - a)
         return sa[:, None] * self._upper.weight_cov * sa[None, :] + sb[:, None] * self._lower.weight_cov * sb[None, :]
 
-    @property
-    def alpha_history(self) -> np.ndarray:
-        """Alpha before any observation, then after each, (k + 1, D) (read-only)."""
-        return self._require_fitted()
-
-    @property
-    def gamma(self) -> float:
-        """Adaptation gain."""
-        return self._gamma
-
-    @property
-    def alpha0(self) -> float:
-        """Initial alpha."""
-        return self._alpha0
-
-    @property
-    def unobserved_alpha(self) -> str:
-        """How the unobserved dimensions' alpha is set: "mean" or "fixed"."""
-        return self._unobserved_alpha
-
-    @property
-    def is_fitted(self) -> bool:
-        """True once fit has run."""
-        return self._alpha_history is not None
-
-    @property
-    def n_basis(self) -> int:
-        """N, basis functions per dimension."""
-        return self._upper.n_basis
-
-    @property
-    def n_dims(self) -> int:
-        """D."""
-        return self._upper.n_dims
-
-    @property
-    def dim_names(self) -> tuple[str, ...]:
-        """Names of the D dimensions."""
-        return self._upper.dim_names
-
-    @property
-    def observed_dims(self) -> tuple[int, ...]:
-        """Observed agent's dimensions."""
-        return self._upper.observed_dims
-
-    @property
-    def unobserved_dims(self) -> tuple[int, ...]:
-        """Unobserved agent's dimensions."""
-        return self._upper.unobserved_dims
-
-    @property
-    def dim_variance(self) -> np.ndarray:
-        """Variance of each dimension over the demos (D,), alpha's step normalisation."""
-        return self._upper.dim_variance
-
-    @property
-    def durations(self) -> np.ndarray:
-        """Demo durations (M,) in s."""
-        return self._upper.durations
-
-    @property
-    def mean_duration(self) -> float:
-        """Mean demo duration (s)."""
-        return self._upper.mean_duration
-
-    @property
-    def n_observations(self) -> int:
-        """Number of observations conditioned on since the prior."""
-        return self._upper.n_observations
-
-    @property
-    def observations(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(phases, values, noises) conditioned on, as IProMP.observations."""
-        return self._upper.observations
-
-    @property
-    def duration(self) -> float | None:
-        """Duration (s) used by the last condition_on_times, None if never."""
-        return self._upper.duration
-
     def __repr__(self) -> str:
         fitted = f", D={self.n_dims}, k={self.n_observations}" if self.is_fitted else ", unfitted"
         return (
@@ -383,12 +278,11 @@ class IntervalIProMP:
             f"lower_width={self._lower.width:g}, gamma={self.gamma:g}{fitted})"
         )
 
-    # ------------------------------------------------------------------ files
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Write both models, alpha and its history to one .npz file (see model_file)."""
-        history = self._require_fitted()
-        upper_meta, upper_arrays = self._upper.file_entries("upper.")
-        lower_meta, lower_arrays = self._lower.file_entries("lower.")
+    # ------------------------------------------------------------------ file entries
+    def _to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        history = self._history()
+        upper_meta, upper_arrays = self._upper._entries("upper.")
+        lower_meta, lower_arrays = self._lower._entries("lower.")
         metadata = {
             "model": {
                 "gamma": self._gamma,
@@ -399,24 +293,13 @@ class IntervalIProMP:
             "upper": upper_meta,
             "lower": lower_meta,
         }
-        write_model_file(
-            path, "IntervalIProMP", metadata, {"alpha_history": history, **upper_arrays, **lower_arrays}
-        )
+        return metadata, {"alpha_history": history, **upper_arrays, **lower_arrays}
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> IntervalIProMP:
-        """Read a model written by ``IntervalIProMP.save``; ValueError (ModelFileError) on any
-        problem."""
-        return cls.from_file_content(read_model_file(path))
-
-    @classmethod
-    def from_file_content(cls, content: ModelFileContent) -> IntervalIProMP:
-        """Build the model from a read file, checking it holds this class."""
-        if content.class_name != cls.__name__:
-            raise content.error(f"holds a {content.class_name}, not a {cls.__name__} (use load_model)")
+    def _from_arrays(cls, content: ModelFileContent) -> IntervalIProMP:
         section = content.field(content.metadata, "model", dict)
-        upper = IProMP.from_file_entries(content, content.field(content.metadata, "upper", dict), "upper.")
-        lower = IProMP.from_file_entries(content, content.field(content.metadata, "lower", dict), "lower.")
+        upper = IProMP._from_entries(content, content.field(content.metadata, "upper", dict), "upper.")
+        lower = IProMP._from_entries(content, content.field(content.metadata, "lower", dict), "lower.")
         if (upper.dim_names, upper.observed_dims, upper.n_observations) != (
             lower.dim_names,
             lower.observed_dims,

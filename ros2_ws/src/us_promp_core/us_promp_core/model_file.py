@@ -1,11 +1,14 @@
 """Model files: one .npz holding named float arrays plus a JSON metadata entry.
 
 Layout: the array ``metadata`` is a 0-d unicode string with the JSON object
-    {"format": "us_promp_core.model", "version": 1, "class": "IProMP" | "IntervalIProMP", ...}
+    {"format": "us_promp_core.model", "version": 1, "class": <class name>, ...}
 (the rest is written by the model class); every other entry is a float64 array. Files are read
 with allow_pickle=False. Any problem (not a zip/npz, truncated, missing or malformed metadata,
 other format or version, missing array, wrong shape, non-finite values) raises ModelFileError, a
 ValueError naming the file and the problem.
+
+This module is the format only: it knows arrays, metadata and a class name, and no model class
+(the models build themselves from a ModelFileContent; loading.load_model picks the class).
 """
 from __future__ import annotations
 
@@ -30,7 +33,14 @@ class ModelFileError(ValueError):
 
 @dataclass(frozen=True)
 class ModelFileContent:
-    """What a model file holds: the class name, its metadata (JSON object) and its arrays."""
+    """What a model file holds.
+
+    Args:
+        path: the file name, for error messages.
+        class_name: the model class recorded in the metadata.
+        metadata: the whole metadata JSON object (including format, version and class).
+        arrays: every other entry of the archive, by name.
+    """
 
     path: str
     class_name: str
@@ -38,11 +48,23 @@ class ModelFileContent:
     arrays: dict[str, np.ndarray]
 
     def error(self, problem: str) -> ModelFileError:
-        """A ModelFileError for this file."""
+        """A ModelFileError naming this file and ``problem`` (for the caller to raise)."""
         return ModelFileError(f"model file {self.path}: {problem}")
 
     def field(self, section: dict[str, Any], key: str, kind: type | tuple[type, ...]) -> Any:
-        """``section[key]``, which must exist and be of ``kind`` (bool is never an int here)."""
+        """A checked metadata field.
+
+        Args:
+            section: a metadata object (the whole metadata or one of its sections).
+            key: the field name.
+            kind: the accepted type(s); a bool is accepted only if ``kind`` names bool.
+
+        Returns:
+            ``section[key]``.
+
+        Raises:
+            ModelFileError: the field is missing or of another type.
+        """
         if key not in section:
             raise self.error(f"metadata field {key!r} is missing")
         value = section[key]
@@ -53,7 +75,18 @@ class ModelFileContent:
         return value
 
     def array(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
-        """The float array ``name`` with exactly ``shape`` and finite values."""
+        """A checked array.
+
+        Args:
+            name: the array's name in the archive.
+            shape: the exact shape expected.
+
+        Returns:
+            The array as float64, its values finite.
+
+        Raises:
+            ModelFileError: missing, not numeric, another shape, or NaN/Inf.
+        """
         if name not in self.arrays:
             raise self.error(f"array {name!r} is missing")
         value = self.arrays[name]
@@ -69,7 +102,14 @@ class ModelFileContent:
 def write_model_file(
     path: str | os.PathLike[str], class_name: str, metadata: dict[str, Any], arrays: dict[str, np.ndarray]
 ) -> None:
-    """Write ``arrays`` and ``metadata`` (JSON-serialisable) to ``path`` (replaced atomically)."""
+    """Write a model file (to a temporary name, then renamed over ``path``).
+
+    Args:
+        path: the file to write; no suffix is appended.
+        class_name: the model class, recorded as the metadata's "class".
+        metadata: JSON-serialisable fields written after format, version and class.
+        arrays: float arrays by name (not "metadata").
+    """
     header = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "class": class_name, **metadata}
     target = Path(path)
     temporary = target.with_name(target.name + ".tmp")
@@ -79,7 +119,18 @@ def write_model_file(
 
 
 def read_model_file(path: str | os.PathLike[str]) -> ModelFileContent:
-    """Read and check the container of a model file (format name, version, class name)."""
+    """Read a model file and check its container (archive, metadata, format, version, class name).
+
+    Args:
+        path: the file to read.
+
+    Returns:
+        Its content; the arrays and metadata fields are checked by the model that reads them.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ModelFileError: anything else wrong with the container.
+    """
     name = os.fspath(path)
     if not os.path.isfile(name):
         raise FileNotFoundError(f"model file {name} does not exist")
@@ -121,14 +172,3 @@ def read_model_file(path: str | os.PathLike[str]) -> ModelFileContent:
         raise ModelFileError(f"model file {name}: the metadata has no class name")
     return ModelFileContent(path=name, class_name=class_name, metadata=metadata, arrays=arrays)
 
-
-def load_model(path: str | os.PathLike[str]) -> Any:
-    """Load an IProMP or IntervalIProMP file, whichever class it holds."""
-    from .interaction_promp import IProMP
-    from .interval_promp import IntervalIProMP
-
-    content = read_model_file(path)
-    classes = {cls.__name__: cls for cls in (IProMP, IntervalIProMP)}
-    if content.class_name not in classes:
-        raise content.error(f"unknown model class {content.class_name!r}")
-    return classes[content.class_name].from_file_content(content)
