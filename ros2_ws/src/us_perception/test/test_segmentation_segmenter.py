@@ -81,3 +81,27 @@ def test_remove_small_components():
     assert kept.sum() == 36 and kept[12, 12] and not kept[2, 2]
     np.testing.assert_array_equal(remove_small_components(mask, 0), mask)
     assert not remove_small_components(mask, 100).any()
+
+
+def test_segmenter_runs_on_its_own_thread_count_and_restores_the_callers(tiny_weights, monkeypatch) -> None:
+    image = np.full((40, 50), 90, np.uint8)
+    seen: list[int] = []
+    seg = Segmenter(tiny_weights, threads=1)
+    forward = seg._model.forward
+    monkeypatch.setattr(seg._model, "forward", lambda x: (seen.append(torch.get_num_threads()), forward(x))[1])
+    previous = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        seg(image)
+        assert seen == [1] and torch.get_num_threads() == 2
+        seen.clear()
+        untouched = Segmenter(tiny_weights, threads=None)  # None leaves the process setting alone
+        monkeypatch.setattr(untouched._model, "forward",
+                            lambda x: (seen.append(torch.get_num_threads()), forward(x))[1])
+        untouched(image)
+        assert seen == [2]
+    finally:
+        torch.set_num_threads(previous)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="threads"):
+            Segmenter(tiny_weights, threads=bad)
