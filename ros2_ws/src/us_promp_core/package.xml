@@ -3,16 +3,10 @@
 <package format="3">
   <name>us_promp_core</name>
   <version>0.1.0</version>
-  <description>Interval interaction ProMP core (ROS-free) and the promp_navigator node</description>
+  <description>Interval interaction ProMP core (ROS-free): fit, condition, predict, phase estimation, model files</description>
   <maintainer email="dev@us-scan.example">us-scan developers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>nav_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 

@@ -1,6 +1,4 @@
-"""ament_python build of us_promp_core (executables are installed to lib/us_promp_core, as ros2 run expects)."""
-from glob import glob
-
+"""ament_python build of us_promp_core: a ROS-free library (no nodes, no executables, no config)."""
 from setuptools import find_packages, setup
 
 PACKAGE = "us_promp_core"
@@ -12,11 +10,9 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
-        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
-    description="Interval interaction ProMP core (ROS-free) and the promp_navigator node",
+    description="Interval interaction ProMP core (ROS-free): fit, condition, predict, phase estimation, model files",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
 )

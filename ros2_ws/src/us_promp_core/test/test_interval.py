@@ -35,7 +35,7 @@ def test_defaults_and_structure(demos):
     assert not np.allclose(model.basis([0.3], which="upper"), model.basis([0.3], which="lower"))
 
 
-def test_upper_and_lower_are_conditioned_like_plain_iprompts(demos):
+def test_upper_and_lower_are_conditioned_like_plain_ipromps(demos):
     kwargs = dict(n_basis=12, upper_width=0.12, lower_width=0.05, upper_ridge=1e-3, lower_ridge=1e-7)
     model = IntervalIProMP(**kwargs).fit(demos, [0, 1])
     z, y = np.array([0.1, 0.3, 0.5]), np.array([[0.3, 0.0], [0.6, 0.1], [0.9, 0.3]])

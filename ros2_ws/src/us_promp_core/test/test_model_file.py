@@ -21,7 +21,7 @@ def fitted(demos):
     }
 
 
-def assert_same_iprompt(a, b):
+def assert_same_ipromp(a, b):
     for name in ("weight_mean", "weight_cov", "obs_noise_var", "dim_variance", "durations"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
     for x, y in zip(a.observations, b.observations):
@@ -35,13 +35,13 @@ def assert_same_iprompt(a, b):
 def assert_same(a, b):
     assert type(a) is type(b)
     if isinstance(a, IntervalIProMP):
-        assert_same_iprompt(a.upper, b.upper)
-        assert_same_iprompt(a.lower, b.lower)
+        assert_same_ipromp(a.upper, b.upper)
+        assert_same_ipromp(a.lower, b.lower)
         np.testing.assert_array_equal(a.alpha_history, b.alpha_history)
         assert (a.gamma, a.alpha0, a.unobserved_alpha) == (b.gamma, b.alpha0, b.unobserved_alpha)
         np.testing.assert_array_equal(a.mean_trajectory(Z), b.mean_trajectory(Z))
     else:
-        assert_same_iprompt(a, b)
+        assert_same_ipromp(a, b)
 
 
 @pytest.mark.parametrize("cls_name", ["IProMP", "IntervalIProMP"])
@@ -131,7 +131,7 @@ BAD_EDITS = {
 
 
 @pytest.mark.parametrize("edit", list(BAD_EDITS))
-def test_bad_iprompt_files(tmp_path, saved, edit):
+def test_bad_ipromp_files(tmp_path, saved, edit):
     kwargs, message = BAD_EDITS[edit]
     path = rewrite(saved["IProMP"], tmp_path / "bad.npz", **kwargs)
     for loader in (IProMP.load, load_model):

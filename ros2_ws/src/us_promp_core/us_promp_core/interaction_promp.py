@@ -122,7 +122,7 @@ class IProMP(ConditionableModel):
             The conditioned model (this one is unchanged).
         """
         checked = self._checked_observations(phases, values, noise)
-        return self._conditioned(*checked, None, sequential)
+        return self._condition_checked(*checked, None, sequential)
 
     def condition_on_times(
         self,
@@ -146,17 +146,16 @@ class IProMP(ConditionableModel):
             The conditioned model, the duration used kept as its ``duration``.
         """
         checked = self._checked_timed_observations(times, values, noise, duration, duration_range)
-        return self._conditioned(*checked, sequential)
+        return self._condition_checked(*checked, sequential)
 
     def _condition_checked(
-        self, phases: np.ndarray, values: np.ndarray, noise_cov: np.ndarray, duration: float | None
+        self,
+        phases: np.ndarray,
+        values: np.ndarray,
+        noise_cov: np.ndarray,
+        duration: float | None,
+        sequential: bool = False,
     ) -> IProMP:
-        return self._conditioned(phases, values, noise_cov, duration, False)
-
-    def _conditioned(
-        self, phases: np.ndarray, values: np.ndarray, noise_cov: np.ndarray, duration: float | None, sequential: bool
-    ) -> IProMP:
-        """Condition on checked inputs."""
         psi = self._basis.evaluate_unchecked(phases)
         return self._conditioned_on_basis(psi, phases, values, noise_cov, sequential, duration)
 

@@ -1,0 +1,42 @@
+"""The package's imports run one way: the file format knows no model, the models know no loader."""
+import ast
+from pathlib import Path
+
+import us_promp_core
+
+PACKAGE = Path(us_promp_core.__file__).resolve().parent
+
+
+def package_imports() -> dict[str, set[str]]:
+    """Module name -> the package modules it imports (relative imports, any depth in the file)."""
+    graph = {}
+    for path in PACKAGE.glob("*.py"):
+        if path.stem == "__init__":
+            continue
+        imported = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                imported |= {node.module} if node.module else {alias.name for alias in node.names}
+        graph[path.stem] = imported
+    return graph
+
+
+def test_the_import_graph_is_acyclic():
+    graph = package_imports()
+    done: set[str] = set()
+    while len(done) < len(graph):
+        ready = {name for name, deps in graph.items() if name not in done and deps <= done}
+        assert ready, f"import cycle among {sorted(set(graph) - done)}"
+        done |= ready
+
+
+def test_layers():
+    graph = package_imports()
+    models = {"interaction_promp", "interval_promp"}
+    assert graph["model_file"] == set()  # the format knows arrays and a class name only
+    for name, deps in graph.items():
+        if name != "loading":
+            assert "loading" not in deps, name
+        if name not in models | {"loading"}:
+            assert not deps & models, f"{name} imports a model class"
+    assert graph["interval_promp"] & models == {"interaction_promp"}
