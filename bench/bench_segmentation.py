@@ -1,4 +1,4 @@
-"""Segmentation speed: ms per 256 x 256 frame on 2 CPU threads (median, p90), as a markdown table.
+"""Segmentation speed: ms per 256 x 256 frame (median, p90), as a markdown table.
 
 Frames are rendered by the simulator (a stream of probe poses with gains, noise, partial
 contact: `us_perception.sim_dataset`). Rows:
@@ -10,26 +10,26 @@ contact: `us_perception.sim_dataset`). Rows:
   weights), to show what the reduced grid saves;
 - ``segmentation_node``'s share outside the network: small-component removal + `mask_features`.
 
+Every row runs on ``--threads`` torch threads (default 1, the Segmenter's default: see
+us_perception.segmenter for why). The environment's OMP_WAIT_POLICY is printed, not set.
+
 Usage: ``scripts/bench segmentation`` (or ``python bench/bench_segmentation.py [--frames N]``).
 """
 from __future__ import annotations
 
+import argparse
 import os
+import time
+from dataclasses import replace
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads OpenMP (see us_perception.train)
+import numpy as np
+import torch
+from us_sim_bridge.image_plane import ImagePlane
 
-import argparse  # noqa: E402
-import time  # noqa: E402
-from dataclasses import replace  # noqa: E402
-
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from us_sim_bridge.image_plane import ImagePlane  # noqa: E402
-
-from us_perception.features import mask_features  # noqa: E402
-from us_perception.segmenter import Segmenter, remove_small_components  # noqa: E402
-from us_perception.sim_dataset import SimDataSpec, render_samples  # noqa: E402
-from us_perception.unet_model import build_unet, image_to_tensor, resize_image  # noqa: E402
+from us_perception.features import mask_features
+from us_perception.segmenter import Segmenter, remove_small_components
+from us_perception.sim_dataset import SimDataSpec, render_samples
+from us_perception.unet_model import build_unet, image_to_tensor, resize_image
 
 
 def _time_ms(fn, inputs, warmup: int = 5) -> np.ndarray:
@@ -46,13 +46,13 @@ def _time_ms(fn, inputs, warmup: int = 5) -> np.ndarray:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=200, help="frames timed per row (default 200)")
-    parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
     spec = SimDataSpec(scenario_count=max(1, args.frames // 10), poses_per_scenario=10, seed=90210)
     frames = [s.image for s in render_samples(spec, progress=False, log=lambda _: None)][:args.frames]
-    seg = Segmenter()
+    seg = Segmenter(threads=args.threads)
     grid = seg.config.image_size
     spacing = ImagePlane().pixel_spacing_m
     masks = [seg(f) for f in frames[:20]]
