@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from usscan_tools.orchestrator import Graph, NodeDied, NodeSpec, find_executable, load_graph_file
+from usscan.orchestrator import Graph, NodeDied, NodeSpec, find_executable, load_graph_file
 
 
 def _fake_prefix(tmp_path: Path, package: str, scripts: dict[str, str]) -> Path:

@@ -4,19 +4,16 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from usscan_tools import study
-from usscan_tools.study_data import (
+from usscan import study
+from usscan.study.data import (
     OBSERVED_DIMS, FeatureScaler, StudyDemo, fractions_from_percent, make_demos, observed_indices, rmse_mm,
 )
-from usscan_tools.study_params import IntervalParams, load_selected
-from usscan_tools.study_selection import adapt_alpha, blended_rmse, prefix_run
-
-ROOT = Path(__file__).resolve().parents[1]
+from usscan.study.params import IntervalParams, load_selected
+from usscan.study.selection import adapt_alpha, blended_rmse, prefix_run
 
 
 @pytest.fixture(scope="module")
@@ -122,9 +119,8 @@ def test_bad_options_are_rejected(tmp_path):
 
 def test_study_pipeline_end_to_end_on_a_small_case(tmp_path):
     out, params = tmp_path / "study", tmp_path / "selected_params.json"
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1",
-               PYTHONPATH=os.pathsep.join([str(ROOT / "scripts"), os.environ.get("PYTHONPATH", "")]))
-    command = [sys.executable, "-m", "usscan_tools.cli", "study", "--train", "30", "--test", "5", "--seeds", "1",
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    command = [sys.executable, "-m", "usscan", "study", "--train", "30", "--test", "5", "--seeds", "1",
                "--fractions", "5:95:30", "--select", "--folds", "2", "--widths", "0.5,2", "--ridges", "1e-6",
                "--cov-regs", "1e-4", "--noises", "1e-3", "--gammas", "10,100", "--out", str(out),
                "--params", str(params), "--no-progress"]

@@ -1,5 +1,5 @@
 """Evaluation of fitted models on held-out test demonstrations: condition on a prefix of the image
-features, predict the whole robot trajectory, score it (`study_data.rmse_mm`).
+features, predict the whole robot trajectory, score it (`data.rmse_mm`).
 
 Two phase variants:
 
@@ -20,7 +20,7 @@ import numpy as np
 
 from us_promp_core import IntervalIProMP, IProMP
 
-from .study_data import IN_PLANE_AXES, OBSERVED_DIMS, ROBOT_DIMS, FeatureScaler, StudyDemo, observed_indices, rmse_mm
+from .data import IN_PLANE_AXES, OBSERVED_DIMS, ROBOT_DIMS, FeatureScaler, StudyDemo, observed_indices, rmse_mm
 
 VARIANTS = ("true_phase", "estimated_phase")
 DURATION_MARGIN = 0.25

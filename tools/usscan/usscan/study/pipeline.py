@@ -4,11 +4,11 @@ Per seed: ``--train`` expert demonstrations at random placements and ``--test`` 
 placements (different scenario and expert seeds). Both models are fitted on the same training
 demonstrations; for each observed fraction (default 5 %, 10 %, ..., 100 %) each model is
 conditioned on the image features of that first part of a test demonstration and predicts the
-whole robot trajectory; the RMSE against the expert's trajectory is recorded (`study_data`,
-`study_eval`). Writes ``study.json``, ``study.md`` and ``study.png`` to ``--out``.
+whole robot trajectory; the RMSE against the expert's trajectory is recorded (`data`,
+`eval`). Writes ``study.json``, ``study.md`` and ``study.png`` to ``--out``.
 
 Model parameters come from ``selected_params.json`` (written by ``--select``: k-fold
-cross-validation on the first seed's training demonstrations only, `study_selection`); if the
+cross-validation on the first seed's training demonstrations only, `selection`); if the
 file is missing the selection runs first.
 
 Seeds: study seed s uses scenario seed 1000 + s and expert seed 2000 + s for training, 3000 + s
@@ -32,11 +32,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from .study_data import OBSERVED_DIMS, STATE_NAMES, FeatureScaler, fractions_from_percent, make_demos  # noqa: E402
-from .study_eval import METRICS, VARIANTS, evaluate_placement  # noqa: E402
-from .study_params import SelectedParams, load_selected, save_selected  # noqa: E402
-from .study_report import markdown, plot, summarise, write_json  # noqa: E402
-from .study_selection import SelectionGrid, select_parameters  # noqa: E402
+from .data import OBSERVED_DIMS, STATE_NAMES, FeatureScaler, fractions_from_percent, make_demos  # noqa: E402
+from .eval import METRICS, VARIANTS, evaluate_placement  # noqa: E402
+from .params import SelectedParams, load_selected, save_selected  # noqa: E402
+from .report import markdown, plot, summarise, write_json  # noqa: E402
+from .selection import SelectionGrid, select_parameters  # noqa: E402
 
 TRAIN_SCENARIO_SEED, TRAIN_EXPERT_SEED = 1000, 2000
 TEST_SCENARIO_SEED, TEST_EXPERT_SEED = 3000, 4000

@@ -21,7 +21,7 @@ from std_msgs.msg import Float32MultiArray  # noqa: E402
 from us_sim_bridge.image_plane import ImagePlane  # noqa: E402
 from us_sim_bridge.scenario import generate_scenarios  # noqa: E402
 from us_sim_bridge.ultrasound_renderer import render  # noqa: E402
-from usscan_tools.orchestrator import Graph, NodeSpec  # noqa: E402
+from usscan.orchestrator import Graph, NodeSpec  # noqa: E402
 
 from us_perception.features import mask_features  # noqa: E402
 

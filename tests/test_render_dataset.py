@@ -5,7 +5,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from usscan_tools.cli import main
+from usscan.cli import main
 
 from us_sim_bridge.image_plane import ImagePlane
 from us_sim_bridge.scenario import generate_scenarios, load_scenarios, save_scenarios

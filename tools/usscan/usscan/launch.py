@@ -1,4 +1,9 @@
-"""``usscan launch GRAPH.yaml``: start a node graph (see `orchestrator`) and keep it running."""
+"""``usscan launch GRAPH.yaml``: start a node graph (see `orchestrator`) and keep it running.
+
+It runs in a private network namespace (see `cli`); while it runs, other terminals can join that
+namespace (`graphs`): ``scripts/usscan topics``, ``scripts/usscan echo TOPIC``,
+``scripts/isolated --join=NAME [CMD ...]``.
+"""
 from __future__ import annotations
 
 import argparse
@@ -6,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+from .graphs import join_hint, registered
 from .orchestrator import Graph, NodeDied, load_graph_file
 
 
@@ -14,6 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log-dir", type=Path, default=Path("out/logs"), help="per-node logs (default out/logs)")
     parser.add_argument("--duration", type=float, default=0.0,
                         help="stop after this many wall-clock seconds (default 0: run until Ctrl-C)")
+    parser.add_argument("--name", help="name to join the graph by (default: the graph file's stem)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -21,7 +28,8 @@ def run(args: argparse.Namespace) -> int:
     graph = Graph(specs, args.log_dir)
     print(f"starting {len(specs)} nodes: {', '.join(s.label for s in specs)} (logs in {args.log_dir})",
           file=sys.stderr)
-    with graph:
+    with registered(args.name or args.graph.stem) as record, graph:
+        print(join_hint(record.name), file=sys.stderr)
         t0 = time.monotonic()
         try:
             while args.duration <= 0 or time.monotonic() - t0 < args.duration:

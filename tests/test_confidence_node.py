@@ -21,7 +21,7 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from std_msgs.msg import Float32MultiArray  # noqa: E402
-from usscan_tools.orchestrator import Graph, NodeSpec  # noqa: E402
+from usscan.orchestrator import Graph, NodeSpec  # noqa: E402
 
 from us_perception import confidence_map, confidence_moment  # noqa: E402
 from us_perception.confidence_node import MapperSettings, close_mapper, confidence_msg, image_from_msg  # noqa: E402

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .study_eval import METRICS, VARIANTS
+from .eval import METRICS, VARIANTS
 
 PAPER_RANGE = (17.83, 45.06)  # % lower RMSE of interval iProMP between 5 % and 55 % observed (paper)
 PAPER_LOW_FRACTION_MAX = 0.55

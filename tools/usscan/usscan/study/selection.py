@@ -4,7 +4,7 @@ Both methods get the same budget: one grid of single-basis configurations (width
 cov_reg, noise). The iProMP picks one configuration; the interval iProMP picks an upper and a
 lower configuration (upper strictly wider; same cov_reg and noise, as the library shares them)
 and a gain gamma. Score: the in-plane robot-translation RMSE (lateral and beam components, mm,
-`study_data.rmse_mm`, true phases) of the held-out fold's demonstrations, averaged over the
+`data.rmse_mm`, true phases) of the held-out fold's demonstrations, averaged over the
 held-out demos and the observed fractions. The elevation component is left out of the score: the
 image features cannot tell its sign (docs/study.md), so its error only measures how strongly a
 configuration follows spurious feature/elevation correlations of the training set.
@@ -28,15 +28,15 @@ from tqdm import tqdm
 
 from us_promp_core import IProMP
 
-from .study_data import (
+from .data import (
     IN_PLANE_AXES, OBSERVED_DIMS, ROBOT_DIMS, STATE_NAMES, FeatureScaler, StudyDemo, observed_indices,
 )
-from .study_params import IntervalParams, IProMPParams, SelectedParams
+from .params import IntervalParams, IProMPParams, SelectedParams
 
 
 @dataclass(frozen=True)
 class SelectionGrid:
-    """Candidate values (units as in `study_params`)."""
+    """Candidate values (units as in `params`)."""
 
     widths: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
     ridges: tuple[float, ...] = (1e-6, 1e-2, 1.0)

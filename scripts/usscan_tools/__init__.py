@@ -1,1 +1,0 @@
-"""Command-line tools and the node orchestrator of the us-scan workspace (used by scripts/usscan)."""

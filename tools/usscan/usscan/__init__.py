@@ -1,0 +1,1 @@
+"""Command line of the us-scan workspace (``usscan``) and its node orchestrator."""
