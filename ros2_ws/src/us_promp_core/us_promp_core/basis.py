@@ -34,12 +34,24 @@ def _cached_basis(n_basis: int, width: float, phase_bytes: bytes) -> np.ndarray:
 
 
 def default_width(n_basis: int) -> float:
-    """Default width (phase units): the spacing between centres, 1 / (N - 1) (1.0 for N = 1)."""
+    """The spacing between basis centres, the unit of the default widths.
+
+    Args:
+        n_basis: N >= 1.
+
+    Returns:
+        1 / (N - 1) in phase units (1.0 for N = 1).
+    """
     return 1.0 / max(positive_int(n_basis, "n_basis") - 1, 1)
 
 
 class GaussianBasis:
-    """N normalised Gaussians with evenly spread centres and a common width (phase units)."""
+    """N normalised Gaussians with centres linspace(0, 1, N) and a common width.
+
+    Args:
+        n_basis: N >= 1.
+        width: standard deviation of each Gaussian (phase units, > 0).
+    """
 
     def __init__(self, n_basis: int, width: float) -> None:
         self.n_basis = positive_int(n_basis, "n_basis")
@@ -48,14 +60,27 @@ class GaussianBasis:
         self.centres.flags.writeable = False
 
     def __call__(self, phases: np.ndarray) -> np.ndarray:
-        """Basis matrix Psi (len, N) at ``phases`` (len,), each row summing to one (read-only)."""
+        """The basis at checked phases.
+
+        Args:
+            phases: (len,) in [0, 1].
+
+        Returns:
+            Psi (len, N), each row summing to one (read-only).
+        """
         return self.evaluate_unchecked(phases_array(phases))
 
     def evaluate_unchecked(self, phases: np.ndarray) -> np.ndarray:
-        """Psi (len, N), read-only, for a (len,) float array already checked to lie in [0, 1].
+        """The basis at phases the caller has already checked.
 
         Phase grids of up to CACHED_MAX_PHASES points are cached (least recently used, a few
         grids), so predicting on the same grid every control cycle evaluates it once.
+
+        Args:
+            phases: (len,) float array in [0, 1].
+
+        Returns:
+            Psi (len, N), read-only.
         """
         if phases.size <= CACHED_MAX_PHASES:
             return _cached_basis(self.n_basis, self.width, phases.tobytes())

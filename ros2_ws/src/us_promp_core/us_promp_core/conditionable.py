@@ -12,10 +12,8 @@ share (taken from the fit statistics and the conditioning state). A model class 
     _condition_checked(phases, values, noise_cov, duration)     a new conditioned model
     _log_likelihood_checked(phases, values, noise_cov) -> float
     _mean_checked(phases) -> (len, D)                           checked phases, fitted model
+    _covariance_checked(phases) -> (len, D, D);  _variance_checked(phases) -> (len, D)
     _to_arrays() -> (metadata, arrays);  _from_arrays(content) -> model   (classmethod)
-
-and the public trajectories' maths (covariance_trajectory, variance_trajectory), which call
-``_checked_phases`` first.
 """
 from __future__ import annotations
 
@@ -66,8 +64,12 @@ class FitInput:
 
 
 class ConditionableModel(abc.ABC):
-    """A model of D dimensions, observed agent and unobserved agent, that conditions on
-    observations of the observed agent. Base of IProMP and IntervalIProMP (module docstring)."""
+    """A probabilistic model of D dimensions (an observed and an unobserved agent) fitted on
+    demonstrations and conditioned on observations of the observed agent.
+
+    Every public method checks its input here and hands checked arrays to the subclass's
+    protected methods (listed in the module docstring); a conditioned model is a new object.
+    """
 
     # ------------------------------------------------------------------ protected API
     @abc.abstractmethod
@@ -99,6 +101,14 @@ class ConditionableModel(abc.ABC):
     @abc.abstractmethod
     def _mean_checked(self, phases: np.ndarray) -> np.ndarray:
         """Predicted mean (len, D) at checked phases."""
+
+    @abc.abstractmethod
+    def _covariance_checked(self, phases: np.ndarray) -> np.ndarray:
+        """Predicted covariance (len, D, D) at checked phases."""
+
+    @abc.abstractmethod
+    def _variance_checked(self, phases: np.ndarray) -> np.ndarray:
+        """Predicted variance (len, D) at checked phases."""
 
     @abc.abstractmethod
     def _to_arrays(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -293,6 +303,29 @@ class ConditionableModel(abc.ABC):
             (len, D).
         """
         return self._mean_checked(self._checked_phases(phases))
+
+    def covariance_trajectory(self, phases: Any) -> np.ndarray:
+        """Predicted covariance of all dimensions at each phase (IProMP: H_t^T Sigma_w H_t +
+        Sigma_y; IntervalIProMP: the alpha-blend of its two models').
+
+        Args:
+            phases: (len,) in [0, 1].
+
+        Returns:
+            (len, D, D) (units^2), symmetric positive semidefinite.
+        """
+        return self._covariance_checked(self._checked_phases(phases))
+
+    def variance_trajectory(self, phases: Any) -> np.ndarray:
+        """Diagonal of covariance_trajectory.
+
+        Args:
+            phases: (len,) in [0, 1].
+
+        Returns:
+            (len, D) (units^2).
+        """
+        return self._variance_checked(self._checked_phases(phases))
 
     # ------------------------------------------------------------------ shared attributes
     @property

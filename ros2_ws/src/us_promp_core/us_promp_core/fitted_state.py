@@ -81,7 +81,14 @@ class ConditioningState:
 
     @classmethod
     def prior(cls, stats: DemoStatistics) -> ConditioningState:
-        """The unconditioned state of a fit: p(w) and no observations."""
+        """The unconditioned state of a fit.
+
+        Args:
+            stats: the fit.
+
+        Returns:
+            p(w) (the prior arrays, shared) and no observations.
+        """
         n_observed = len(stats.observed_dims)
         return cls(
             mean=stats.prior_mean,

@@ -18,8 +18,18 @@ def symmetrize(matrix: np.ndarray) -> np.ndarray:
 
 
 def cholesky_lower(matrix: np.ndarray, what: str) -> np.ndarray:
-    """Lower Cholesky factor L (L L^T = matrix, upper triangle zeroed); ValueError naming
-    ``what`` if the matrix is not numerically positive definite."""
+    """Lower Cholesky factor of a symmetric positive definite matrix.
+
+    Args:
+        matrix: (n, n), symmetric.
+        what: what the matrix is, for the error message.
+
+    Returns:
+        L (n, n), L L^T = matrix, upper triangle zeroed.
+
+    Raises:
+        ValueError: the matrix is not numerically positive definite.
+    """
     factor, info = lapack.dpotrf(matrix, lower=1, clean=1)
     if info != 0:
         raise ValueError(
@@ -38,8 +48,15 @@ def _solve_lower(factor: np.ndarray, rhs: np.ndarray) -> np.ndarray:
 
 
 def dims_index(dims: np.ndarray) -> slice | np.ndarray:
-    """An index selecting ``dims`` (ascending or not): a slice when they are consecutive, so that
-    selecting them makes a view instead of a copy."""
+    """An index selecting some dimensions' blocks.
+
+    Args:
+        dims: (b,) dimension indices, ascending or not.
+
+    Returns:
+        A slice when they are consecutive (so selecting them makes a view, not a copy), else
+        ``dims``.
+    """
     if dims.size and dims.size == dims[-1] - dims[0] + 1 and np.all(np.diff(dims) == 1):
         return slice(int(dims[0]), int(dims[-1]) + 1)
     return dims
@@ -53,17 +70,30 @@ def condition(
     values: np.ndarray,
     noise_cov: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Posterior (mean (P,), cov (P, P)) of the weights given block observations.
+    """Posterior of the weights given block observations.
 
     The weights are D blocks of N (dimension by dimension, P = D N). Observation i (k of them) is
-    values[i] (b,) = A_i w + e_i, A_i the rows of H^T(z_i) for the b dimensions ``dims`` (an
-    index from dims_index; basis row psi[i] (N,) in the block of each of those dimensions),
-    e_i ~ N(0, noise_cov (b, b)) independent.
+    values[i] (b,) = A_i w + e_i, A_i the rows of H^T(z_i) for the b dimensions ``dims`` (basis
+    row psi[i] in the block of each of those dimensions), e_i ~ N(0, noise_cov) independent.
     The block structure replaces a dense (k b, P) matrix, so A Sigma costs O(k b N P). With
     S = A Sigma A^T + R = C C^T and W = C^-1 A Sigma:
         mu* = mu + W^T C^-1 (y - A mu),   Sigma* = Sigma - W^T W
     and W^T W is computed as a symmetric rank-k product (numpy uses BLAS syrk for X.T @ X), so
     Sigma* stays exactly symmetric when Sigma is.
+
+    Args:
+        mean: prior mean (P,).
+        cov: prior covariance (P, P).
+        psi: basis rows (k, N) at the observation phases.
+        dims: the observed dimensions, an index from dims_index.
+        values: (k, b) observed values.
+        noise_cov: (b, b) observation noise covariance (units^2).
+
+    Returns:
+        (posterior mean (P,), posterior covariance (P, P)).
+
+    Raises:
+        ValueError: S is not numerically positive definite.
     """
     n_points, n_basis = psi.shape
     n_weights, block = mean.size, values.shape[1]
@@ -92,14 +122,22 @@ def block_log_likelihood(
 ) -> float:
     """log N(vec(values) | A mean, A Sigma A^T + I_k (x) noise_cov) for block observations.
 
-    b dimensions share one basis: observation i is y_i = (I_b (x) psi_i^T) w + e_i, with
-    mean (b * N,) and Sigma = L L^T (``cov_factor`` L lower, (b N, b N)) over those dimensions'
-    weights (dimension by dimension), psi (k, N), values (k, b), noise_cov (b, b) positive
-    definite. By the Woodbury identity and the determinant lemma, with P = noise_cov^-1 (from its
-    b x b Cholesky factor), r_i = y_i - (I (x) psi_i^T) mean:
+    b dimensions share one basis: observation i is y_i = (I_b (x) psi_i^T) w + e_i. By the
+    Woodbury identity and the determinant lemma, with P = noise_cov^-1 (from its b x b Cholesky
+    factor), r_i = y_i - (I (x) psi_i^T) mean:
         M = I + L^T (P (x) Psi^T Psi) L,   v = L^T vec(P R^T Psi)
         r^T S^-1 r = sum_i r_i^T P r_i - v^T M^-1 v,   log|S| = k log|noise_cov| + log|M|
     so the cost is O(k N^2 + (b N)^3), whatever the number k of observations.
+
+    Args:
+        mean: (b * N,) mean of those dimensions' weights, dimension by dimension.
+        cov_factor: L (b N, b N), lower, Sigma = L L^T over the same weights.
+        psi: basis rows (k, N).
+        values: (k, b) observed values.
+        noise_cov: (b, b) positive definite noise covariance (units^2).
+
+    Returns:
+        The log-likelihood.
     """
     n_points, n_basis = psi.shape
     block = values.shape[1]

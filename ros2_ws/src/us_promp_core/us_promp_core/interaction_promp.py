@@ -33,9 +33,10 @@ class IProMP(ConditionableModel):
     """Interaction ProMP over D dimensions split into an observed and an unobserved agent.
 
     Defaults are defaults.IPROMP_DEFAULTS (chosen by cross-validation in the simulation study).
-    Besides the public surface of ConditionableModel, IntervalIProMP uses the protected methods
-    ``_basis_rows``, ``_mean_from_basis``, ``_conditioned_on_basis``, ``_entries`` and
-    ``_from_entries``.
+    IntervalIProMP uses its public surface, the protected API of ConditionableModel and five more
+    protected methods: ``_basis_rows``, ``_mean_from_basis``, ``_conditioned_on_basis`` (one
+    observation at a time on shared basis rows) and ``_entries`` / ``_from_entries`` (file
+    sections with an array-name prefix).
 
     Args:
         n_basis: N Gaussians per dimension.
@@ -239,16 +240,9 @@ class IProMP(ConditionableModel):
         stats = self._require_fitted()
         return psi @ self._conditioning_state().mean.reshape(len(stats.dim_names), self._basis.n_basis).T
 
-    def covariance_trajectory(self, phases: Any) -> np.ndarray:
-        """Predicted covariance H_t^T Sigma_w H_t + Sigma_y at each phase.
-
-        Args:
-            phases: (len,) in [0, 1].
-
-        Returns:
-            (len, D, D) (units^2), symmetric.
-        """
-        psi = self._basis.evaluate_unchecked(self._checked_phases(phases))
+    def _covariance_checked(self, phases: np.ndarray) -> np.ndarray:
+        """H_t^T Sigma_w H_t + Sigma_y at each checked phase, (len, D, D)."""
+        psi = self._basis.evaluate_unchecked(phases)
         stats, state = self._require_fitted(), self._conditioning_state()
         n_dims, n_basis = len(stats.dim_names), self._basis.n_basis
         left = psi @ state.cov.reshape(n_dims, n_basis, n_dims * n_basis)  # (D, len, D N)
@@ -257,16 +251,9 @@ class IProMP(ConditionableModel):
         cov[:, np.arange(n_dims), np.arange(n_dims)] += stats.obs_noise_var
         return 0.5 * (cov + cov.transpose(0, 2, 1))
 
-    def variance_trajectory(self, phases: Any) -> np.ndarray:
-        """Diagonal of covariance_trajectory.
-
-        Args:
-            phases: (len,) in [0, 1].
-
-        Returns:
-            (len, D) (units^2).
-        """
-        psi = self._basis.evaluate_unchecked(self._checked_phases(phases))
+    def _variance_checked(self, phases: np.ndarray) -> np.ndarray:
+        """Diagonal of _covariance_checked, (len, D)."""
+        psi = self._basis.evaluate_unchecked(phases)
         stats, state = self._require_fitted(), self._conditioning_state()
         n_dims, n_basis = len(stats.dim_names), self._basis.n_basis
         diagonal_blocks = np.einsum("dndm->dnm", state.cov.reshape(n_dims, n_basis, n_dims, n_basis))

@@ -177,37 +177,20 @@ class IntervalIProMP(ConditionableModel):
         alpha = self.alpha
         return alpha * self._upper._mean_checked(phases) + (1.0 - alpha) * self._lower._mean_checked(phases)
 
-    def covariance_trajectory(self, phases: Any) -> np.ndarray:
-        """Crisp covariance per phase: A C_upper A + B C_lower B with A = diag(sqrt(alpha)),
-        B = diag(sqrt(1 - alpha)); positive semidefinite, its diagonal the alpha-weighted mean of
-        the two variances (a choice: the paper blends only the means).
-
-        Args:
-            phases: (len,) in [0, 1].
-
-        Returns:
-            (len, D, D) (units^2).
-        """
-        checked = self._checked_phases(phases)
+    def _covariance_checked(self, phases: np.ndarray) -> np.ndarray:
+        """Crisp covariance per phase, A C_upper A + B C_lower B with A = diag(sqrt(alpha)),
+        B = diag(sqrt(1 - alpha)): positive semidefinite, its diagonal the alpha-weighted mean of
+        the two variances (a choice: the paper blends only the means)."""
         alpha = self.alpha
         root_a, root_b = np.sqrt(alpha), np.sqrt(1.0 - alpha)
-        upper = self._upper.covariance_trajectory(checked) * np.outer(root_a, root_a)
-        lower = self._lower.covariance_trajectory(checked) * np.outer(root_b, root_b)
+        upper = self._upper._covariance_checked(phases) * np.outer(root_a, root_a)
+        lower = self._lower._covariance_checked(phases) * np.outer(root_b, root_b)
         return upper + lower
 
-    def variance_trajectory(self, phases: Any) -> np.ndarray:
-        """Diagonal of covariance_trajectory.
-
-        Args:
-            phases: (len,) in [0, 1].
-
-        Returns:
-            (len, D) (units^2).
-        """
-        checked = self._checked_phases(phases)
+    def _variance_checked(self, phases: np.ndarray) -> np.ndarray:
+        """alpha * upper variance + (1 - alpha) * lower variance, (len, D)."""
         alpha = self.alpha
-        upper, lower = self._upper.variance_trajectory(checked), self._lower.variance_trajectory(checked)
-        return alpha * upper + (1.0 - alpha) * lower
+        return alpha * self._upper._variance_checked(phases) + (1.0 - alpha) * self._lower._variance_checked(phases)
 
     # ------------------------------------------------------------------ attributes
     @property

@@ -22,12 +22,21 @@ def maximum_likelihood_duration(
     duration_range: tuple[float, float],
     n_grid: int = 41,
 ) -> float:
-    """Duration (s) maximising ``log_likelihood(times / T)``.
+    """The duration T (s) maximising ``log_likelihood(times / T)``.
 
-    log_likelihood: maps phases (k,) in [0, 1] to the log-likelihood of the fixed observations.
-    times: checked (k,) observation times, >= 0. duration_range: (T_lo, T_hi), 0 < T_lo <= T_hi.
-    The lower end is raised to the last observation time (no phase may exceed 1); if that is
-    beyond T_hi the observations cannot belong to a movement of a plausible duration: ValueError.
+    Args:
+        log_likelihood: maps phases (k,) in [0, 1] to the log-likelihood of the fixed
+            observations.
+        times: checked (k,) observation times (s), >= 0.
+        duration_range: (T_lo, T_hi) s, 0 < T_lo <= T_hi. The lower end is raised to the last
+            observation time (no phase may exceed 1).
+        n_grid: grid points before the bounded refinement (>= 3).
+
+    Returns:
+        T* in [max(T_lo, t_k), T_hi].
+
+    Raises:
+        ValueError: the last observation time is beyond T_hi (no plausible duration).
     """
     n_grid = positive_int(n_grid, "n_grid", minimum=3)
     low = positive_scalar(duration_range[0], "duration_range[0]")

@@ -18,8 +18,10 @@ from .basis import GaussianBasis
 class RidgeFit:
     """Per-demonstration weights and fit residuals.
 
-    weights: (M, D * N), each row the weights of one demo concatenated dimension by dimension.
-    residual_var: (D,) mean squared residual per dimension over all samples of all demos (units^2).
+    Args:
+        weights: (M, D * N), each row the weights of one demo concatenated dimension by dimension.
+        residual_var: (D,) mean squared residual per dimension over all samples of all demos
+            (units^2).
     """
 
     weights: np.ndarray
@@ -27,7 +29,19 @@ class RidgeFit:
 
 
 def fit_weights(basis: GaussianBasis, demos: list[np.ndarray], ridge: float) -> RidgeFit:
-    """Ridge-fit every demo (list of checked (T_i, D) arrays) onto ``basis`` with factor ``ridge``."""
+    """Ridge-fit every demonstration onto a basis.
+
+    Args:
+        basis: the basis (N functions).
+        demos: checked (T_i, D) arrays, demo i on phase linspace(0, 1, T_i).
+        ridge: the factor lambda >= 0 added to the diagonal of Psi^T Psi.
+
+    Returns:
+        The weights of every demo and the residual variance per dimension.
+
+    Raises:
+        ValueError: a ridge system is singular (lambda too small for the sample count).
+    """
     n_dims = demos[0].shape[1]
     n_basis = basis.n_basis
     weights = np.empty((len(demos), n_dims * n_basis))

@@ -14,7 +14,19 @@ _PSD_RTOL = 1e-10
 
 
 def finite_array(value: Any, name: str, ndim: int | None = None) -> np.ndarray:
-    """``value`` as a new float64 array, refusing NaN/Inf, non-numbers and a wrong rank."""
+    """A checked float copy of an array-like (the caller's data is never aliased).
+
+    Args:
+        value: anything np.array accepts.
+        name: what the value is, for the error message.
+        ndim: the required rank, or None for any.
+
+    Returns:
+        A new float64 array.
+
+    Raises:
+        ValueError: not numeric, wrong rank, or NaN/Inf.
+    """
     try:
         array = np.array(value, dtype=float)  # always a copy: the caller's data is never aliased
     except (TypeError, ValueError) as error:
@@ -27,7 +39,16 @@ def finite_array(value: Any, name: str, ndim: int | None = None) -> np.ndarray:
 
 
 def positive_scalar(value: Any, name: str, allow_zero: bool = False) -> float:
-    """A finite real number > 0 (>= 0 with ``allow_zero``)."""
+    """A checked positive number.
+
+    Args:
+        value: the number (bools refused).
+        name: for the error message.
+        allow_zero: accept 0.
+
+    Returns:
+        ``value`` as a finite float > 0 (>= 0 with ``allow_zero``).
+    """
     if isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{name} must be a number, got {value!r}")
     try:
@@ -43,7 +64,16 @@ def positive_scalar(value: Any, name: str, allow_zero: bool = False) -> float:
 
 
 def positive_int(value: Any, name: str, minimum: int = 1) -> int:
-    """An integer >= ``minimum`` (bools refused)."""
+    """A checked integer.
+
+    Args:
+        value: an int or numpy integer (bools refused).
+        name: for the error message.
+        minimum: the smallest accepted value.
+
+    Returns:
+        ``value`` as an int >= ``minimum``.
+    """
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
         raise ValueError(f"{name} must be an integer, got {value!r}")
     if value < minimum:
@@ -52,7 +82,15 @@ def positive_int(value: Any, name: str, minimum: int = 1) -> int:
 
 
 def phases_array(phases: Any, name: str = "phases") -> np.ndarray:
-    """Phases as a (k,) array with every value in [0, 1]; k >= 1."""
+    """Checked phases.
+
+    Args:
+        phases: k >= 1 values in [0, 1].
+        name: for the error message.
+
+    Returns:
+        A (k,) float array.
+    """
     array = finite_array(phases, name, ndim=1)
     if array.size and np.all((array >= 0.0) & (array <= 1.0)):  # fast path of the common case
         return array
@@ -65,7 +103,15 @@ def phases_array(phases: Any, name: str = "phases") -> np.ndarray:
 
 
 def times_array(times: Any, name: str = "times") -> np.ndarray:
-    """Observation times (s, relative to the start) as a (k,) array, all >= 0; k >= 1."""
+    """Checked observation times.
+
+    Args:
+        times: k >= 1 values (s since the start), all >= 0.
+        name: for the error message.
+
+    Returns:
+        A (k,) float array (s).
+    """
     array = finite_array(times, name, ndim=1)
     if array.size == 0:
         raise ValueError(f"{name} is empty")
@@ -75,7 +121,17 @@ def times_array(times: Any, name: str = "times") -> np.ndarray:
 
 
 def values_array(values: Any, n_points: int, n_observed: int, name: str = "values") -> np.ndarray:
-    """Observed values as a (k, n_observed) array matching ``n_points`` phases or times."""
+    """Checked observed values.
+
+    Args:
+        values: one row per phase or time, one column per observed dimension.
+        n_points: k, the number of phases or times.
+        n_observed: the number of observed dimensions.
+        name: for the error message.
+
+    Returns:
+        A (k, n_observed) float array.
+    """
     array = finite_array(values, name, ndim=2)
     if array.shape != (n_points, n_observed):
         raise ValueError(
@@ -85,11 +141,16 @@ def values_array(values: Any, n_points: int, n_observed: int, name: str = "value
 
 
 def noise_covariance(noise: Any, n_observed: int) -> np.ndarray:
-    """Observation noise (a variance, units^2) as an (n_observed, n_observed) PSD covariance.
+    """Checked observation noise.
 
-    Accepts a scalar variance (times the identity), a per-dimension variance vector (n_observed,)
-    or a full covariance (n_observed, n_observed). Negative variances or a non-symmetric /
-    indefinite matrix are refused.
+    Args:
+        noise: a variance (units^2): a scalar (times the identity), a per-dimension vector
+            (n_observed,) or a full covariance (n_observed, n_observed). Negative variances and
+            non-symmetric or indefinite matrices are refused.
+        n_observed: the number of observed dimensions.
+
+    Returns:
+        The (n_observed, n_observed) positive semidefinite covariance.
     """
     array = finite_array(noise, "noise")
     if array.ndim == 0:
@@ -115,7 +176,16 @@ def noise_covariance(noise: Any, n_observed: int) -> np.ndarray:
 
 
 def observed_dims_tuple(observed_dims: Any, n_dims: int) -> tuple[int, ...]:
-    """Indices of the observed agent: unique, in [0, n_dims), non-empty, not every dimension."""
+    """Checked indices of the observed agent.
+
+    Args:
+        observed_dims: an int or a sequence of ints: unique, in [0, n_dims), non-empty, not
+            every dimension.
+        n_dims: D.
+
+    Returns:
+        The indices as a tuple, in the given order.
+    """
     if isinstance(observed_dims, (int, np.integer)) and not isinstance(observed_dims, bool):
         observed_dims = [observed_dims]
     if not isinstance(observed_dims, (Sequence, np.ndarray)) or isinstance(observed_dims, str):
@@ -137,7 +207,14 @@ def observed_dims_tuple(observed_dims: Any, n_dims: int) -> tuple[int, ...]:
 
 
 def demonstrations(demos: Any) -> list[np.ndarray]:
-    """Demonstrations as a list of float copies, each (T_i, D), T_i >= 2, same D, >= 2 demos."""
+    """Checked demonstrations.
+
+    Args:
+        demos: a list of >= 2 arrays (T_i, D), T_i >= 2, the same D >= 2; or an (M, T, D) array.
+
+    Returns:
+        A list of float copies.
+    """
     if isinstance(demos, np.ndarray) and demos.ndim == 3:
         demos = list(demos)
     if not isinstance(demos, Sequence) or isinstance(demos, str):
@@ -159,7 +236,15 @@ def demonstrations(demos: Any) -> list[np.ndarray]:
 
 
 def dim_names_tuple(dim_names: Any, n_dims: int) -> tuple[str, ...]:
-    """Dimension names: ``dim0..`` by default, else n_dims unique strings."""
+    """Checked dimension names.
+
+    Args:
+        dim_names: None, or n_dims unique non-empty strings.
+        n_dims: D.
+
+    Returns:
+        The names as a tuple (``dim0``, ``dim1``, ... for None).
+    """
     if dim_names is None:
         return tuple(f"dim{d}" for d in range(n_dims))
     if isinstance(dim_names, str) or not isinstance(dim_names, Sequence):
@@ -173,11 +258,17 @@ def dim_names_tuple(dim_names: Any, n_dims: int) -> tuple[str, ...]:
 
 
 def demo_durations(durations: Any, sample_rate: Any, lengths: Sequence[int]) -> np.ndarray:
-    """Per-demonstration durations (s), (M,).
+    """Checked per-demonstration durations.
 
-    Given explicitly, or from ``sample_rate`` (Hz): duration_i = (T_i - 1) / sample_rate, the time
-    of the last sample when sample 0 is at t = 0 (phase z = t / duration). Default 1 Hz, i.e.
-    times in sample indices.
+    Args:
+        durations: None, or (M,) durations > 0 (s).
+        sample_rate: None, or Hz: duration_i = (T_i - 1) / sample_rate, the time of the last
+            sample when sample 0 is at t = 0 (phase z = t / duration). Give at most one of the
+            two; neither means 1 Hz (times in sample indices).
+        lengths: T_i of each demonstration.
+
+    Returns:
+        The (M,) durations (s).
     """
     if durations is not None and sample_rate is not None:
         raise ValueError("give either durations or sample_rate, not both")
