@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from us_common.geometry import Pose
 from us_sim_bridge.image_plane import ImagePlane
-from us_sim_bridge.phantom import Pose
 from us_sim_bridge.scenario import generate_scenarios
 from us_sim_bridge.ultrasound_renderer import RenderParams, UltrasoundRenderer
 

@@ -59,7 +59,7 @@ def test_scatterers_are_uniform_in_minus_one_one_and_independent():
 def test_one_scatterer_per_voxel():
     ex, ez = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, -1.0])
     origin = _voxel_centre([0.02, 0.01, 0.04]) - 0.375 * VOXEL * (ex + ez)  # quarter-voxel pixels, inside voxels
-    real, imag = FIELD.scatterers(origin, ex, ez, _grid(80, 0.25), _grid(40, 0.25))
+    real, _ = FIELD.scatterers(origin, ex, ez, _grid(80, 0.25), _grid(40, 0.25))
     blocks = real.reshape(10, 4, 20, 4)
     np.testing.assert_array_equal(blocks, np.broadcast_to(blocks[:, :1, :, :1], blocks.shape))
     values = blocks[:, 0, :, 0]
@@ -126,7 +126,8 @@ def test_echogenicity_has_zero_mean_and_unit_deviation():
 
 
 def test_echogenicity_varies_on_the_4_to_16_mm_scale():
-    """For plane waves with unit variance, the mean squared gradient is the mean of k^2 in (2 pi / 16 mm, 2 pi / 4 mm)^2."""
+    """Plane waves of unit total variance: the mean squared gradient is their mean k^2 (rad^2/m^2),
+    between (2 pi / 16 mm)^2 and (2 pi / 4 mm)^2."""
     rng = np.random.default_rng(1)
     step = 1e-6
     for seed in (0, 5):
