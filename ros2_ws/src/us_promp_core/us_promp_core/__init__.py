@@ -37,7 +37,9 @@ IntervalIProMP(n_basis=15, upper_width=None, lower_width=None, upper_ridge=1e-6,
     conditioning always one observation at a time (alpha adapts before each);
     upper, lower (IProMP), alpha (D,), alpha_history (k+1, D), basis(phases, which="upper")
 
-load_model(path) -> IProMP | IntervalIProMP, whichever the file holds.
+Both share the base ConditionableModel (the checks, files and shared attributes, once); the
+defaults are the reviewed constants IPROMP_DEFAULTS and INTERVAL_DEFAULTS (module defaults).
+load_model(path) -> IProMP | IntervalIProMP, whichever the file holds (MODEL_CLASSES by name).
 Every bad input raises ValueError naming the problem (ModelFileError, a ValueError, for files).
 The method as implemented is described in docs/method.md.
 """
