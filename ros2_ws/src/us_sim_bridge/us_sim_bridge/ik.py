@@ -66,6 +66,10 @@ def solve_link_pose(client: int, body: int, joints: list[int], link: int, target
     ``joints`` are all the movable joints of ``body`` (PyBullet's Jacobian spans exactly them).
     The body's joints are left at the returned solution.
     """
+    if len(seeds) == 0:
+        raise ValueError("solve_link_pose needs at least one seed posture")
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or max_iterations < 1:
+        raise ValueError(f"max_iterations must be an integer >= 1, got {max_iterations!r}")
     target_position = np.asarray(target_position, dtype=float)
     target_rotation = np.asarray(target_rotation, dtype=float)
     zeros = [0.0] * len(joints)
@@ -98,11 +102,9 @@ def solve_link_pose(client: int, body: int, joints: list[int], link: int, target
             null = np.eye(len(q)) - np.linalg.pinv(jac, rcond=1e-6) @ jac
             step += null @ (null_gain * (rest - q))
             q = np.clip(q + step, lower, upper)
-        assert result is not None
         if best is None or _rank(result) < _rank(best):
             best = result
         if best.converged:
             break
-    assert best is not None
     _set_joints(client, body, joints, best.q)
     return best
