@@ -17,7 +17,7 @@ import numpy as np
 from us_admittance.controller import AdmittanceController
 from us_admittance.kinematics import PandaProbeKinematics, matrix_to_quaternion
 from us_admittance.params import AdmittanceParams
-from us_sim_bridge.robot_model import panda_probe_urdf_path
+from us_common.robot_description import panda_probe_urdf_path
 from us_sim_bridge.world import SimConfig, SimWorld
 
 CYCLES = int(os.environ.get("BENCH_ADMITTANCE_CYCLES", "1500"))

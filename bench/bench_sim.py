@@ -26,7 +26,7 @@ import numpy as np
 from us_sim_bridge.contact_model import static_normal_force
 from us_sim_bridge.ft_sensor import tool_gravity_reading
 from us_sim_bridge.image_plane import ImagePlane
-from us_sim_bridge.robot_model import DEFAULT_PROBE
+from us_common.robot_description import DEFAULT_PROBE
 from us_sim_bridge.scenario import generate_scenarios
 from us_sim_bridge.ultrasound_renderer import RenderParams, UltrasoundRenderer
 from us_sim_bridge.world import SimConfig, SimWorld

@@ -4,7 +4,7 @@ import pinocchio as pin
 import pybullet as pb
 import pytest
 
-from us_sim_bridge.robot_model import ARM_JOINT_NAMES, PROBE_LINK, panda_probe_urdf_path
+from us_common.robot_description import ARM_JOINT_NAMES, PROBE_LINK, panda_probe_urdf_path
 
 
 @pytest.fixture(scope="module")

@@ -17,10 +17,12 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>pinocchio</exec_depend>
-  <!-- the default robot model (robot.urdf_path empty) is the simulator's URDF -->
-  <exec_depend>us_sim_bridge</exec_depend>
+  <!-- the default robot model (robot.urdf_path empty), rest posture, parameter specs, node toolkit -->
+  <exec_depend>us_common</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <!-- tests drive the controller against the simulator -->
+  <test_depend>us_sim_bridge</test_depend>
   <test_depend>python3-yaml</test_depend>
   <test_depend>rosgraph_msgs</test_depend>
   <test_depend>builtin_interfaces</test_depend>

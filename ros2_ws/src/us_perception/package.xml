@@ -7,6 +7,10 @@
   <maintainer email="dev@us-scan.example">us-scan developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- parameter specs, node toolkit -->
+  <exec_depend>us_common</exec_depend>
+  <!-- sim_dataset renders training images with the simulator's phantom and renderer -->
+  <exec_depend>us_sim_bridge</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -19,6 +23,7 @@
   <exec_depend>python3-cvxopt</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-yaml</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -7,6 +7,8 @@
   <maintainer email="dev@us-scan.example">us-scan developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- robot description, Pose, parameter specs, node toolkit -->
+  <exec_depend>us_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -9,7 +9,7 @@
     control_rate_hz: 250.0            # fixed rate on the ROS (sim) clock; the sim steps at 500 Hz
     status_rate_hz: 10.0
     robot:
-      urdf_path: ""                   # "": us_sim_bridge.robot_model.panda_probe_urdf_path()
+      urdf_path: ""                   # "": us_common.robot_description.panda_probe_urdf_path()
     admittance:                       # M a + D v + K (x - x_ref) = W_ext - W_set, probe frame
       selected_axes: [true, true, true, true, true, true]
       mass: [2.0, 2.0, 0.5, 0.01, 0.01, 0.01]             # kg | kg m^2
@@ -31,7 +31,7 @@
       tare_on_activation: true
       tare_samples: 25
       tare_max_force_n: 1.0
-    tool:                             # everything below ft_sensor_joint (us_sim_bridge ProbeGeometry)
+    tool:                             # everything below ft_sensor_joint (us_common.robot_description.ProbeGeometry)
       mass_kg: 0.651
       com_m: [0.0, 0.0, -0.09447]     # probe frame
     safety:
@@ -56,5 +56,5 @@
       damping: 0.02
       joint_velocity_scale: 0.5
       joint_limit_margin_rad: 0.1
-      posture: [0.0, -0.2, 0.0, -2.2, 0.0, 2.0, 0.785]
+      posture: [0.0, -0.2, 0.0, -2.2, 0.0, 2.0, 0.7853981633974483]  # us_common.robot_description.REST_POSTURE
       posture_gain: 0.2

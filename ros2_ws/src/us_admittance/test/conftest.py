@@ -28,7 +28,7 @@ def q_down() -> np.ndarray:
 
 @pytest.fixture(scope="session")
 def kinematics() -> PandaProbeKinematics:
-    from us_sim_bridge.robot_model import panda_probe_urdf_path
+    from us_common.robot_description import panda_probe_urdf_path
 
     return PandaProbeKinematics(panda_probe_urdf_path())
 

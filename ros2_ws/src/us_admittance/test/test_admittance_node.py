@@ -25,7 +25,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from us_admittance.admittance_node import AdmittanceNode  # noqa: E402
 from us_admittance.kinematics import matrix_to_quaternion  # noqa: E402
-from us_admittance.params import AdmittanceParams, ParameterError, specs  # noqa: E402
+from us_admittance.params import AdmittanceParams, specs  # noqa: E402
+from us_common.parameters import ParameterError  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

@@ -5,14 +5,14 @@ import pytest
 
 from us_admittance.diff_ik import DifferentialIk, damped_pinv_and_null_projector
 from us_admittance.kinematics import Pose
-from us_admittance.params import READY_POSTURE
+from us_common.robot_description import REST_POSTURE
 
 DT = 0.004
 
 
 def make_ik(kin, posture_gain=0.0, scale=0.5, margin=0.1):
     return DifferentialIk(kin.lower_limits, kin.upper_limits, kin.velocity_limits * scale, damping=0.02,
-                          margin_rad=margin, posture=np.array(READY_POSTURE), posture_gain=posture_gain)
+                          margin_rad=margin, posture=np.array(REST_POSTURE), posture_gain=posture_gain)
 
 
 def servo_twist(pose: Pose, goal: Pose, gain: float = 5.0) -> np.ndarray:

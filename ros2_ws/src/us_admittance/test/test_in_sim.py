@@ -29,7 +29,7 @@ def world():
 
 @pytest.fixture(scope="module")
 def kin():
-    from us_sim_bridge.robot_model import panda_probe_urdf_path
+    from us_common.robot_description import panda_probe_urdf_path
 
     return PandaProbeKinematics(panda_probe_urdf_path())
 

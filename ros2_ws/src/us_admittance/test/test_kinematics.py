@@ -14,7 +14,7 @@ def test_model_has_the_arm_joints_and_urdf_limits(kinematics):
 
 
 def test_probe_frame_is_the_face_centre_below_the_flange(kinematics, q_down):
-    from us_sim_bridge.robot_model import DEFAULT_PROBE
+    from us_common.robot_description import DEFAULT_PROBE
 
     flange = kinematics.frame_pose(q_down, "panda_link8")
     probe = kinematics.forward(q_down)

@@ -3,22 +3,11 @@ from dataclasses import fields
 from pathlib import Path
 
 import pytest
-import yaml
 
-from us_admittance.params import AdmittanceParams, ParameterError, specs
+from us_admittance.params import AdmittanceParams, ros_specs, specs
+from us_common.parameters import ParameterError, parameter_file_mismatches, read_parameter_file
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "admittance.yaml"
-
-
-def flatten(tree: dict, prefix: str = "") -> dict:
-    out = {}
-    for key, value in tree.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            out.update(flatten(value, name + "."))
-        else:
-            out[name] = value
-    return out
 
 
 def test_defaults_are_valid_and_round_trip_through_ros_names():
@@ -33,13 +22,14 @@ def test_every_parameter_is_described():
 
 
 def test_config_matches_the_defaults():
-    values = flatten(yaml.safe_load(CONFIG.read_text())["/**"]["ros__parameters"])
+    values = read_parameter_file(CONFIG)
     assert values.pop("use_sim_time") is True
     assert values == AdmittanceParams().to_ros()
+    assert parameter_file_mismatches(values, ros_specs()) == []  # and the same types
 
 
 def test_tool_defaults_are_the_simulated_probe():
-    from us_sim_bridge.robot_model import DEFAULT_PROBE
+    from us_common.robot_description import DEFAULT_PROBE
 
     p = AdmittanceParams()
     assert p.tool_mass_kg == pytest.approx(DEFAULT_PROBE.tool_mass_kg, abs=1e-6)

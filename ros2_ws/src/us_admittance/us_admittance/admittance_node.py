@@ -23,52 +23,28 @@ import sys
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, \
-    SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from us_common.robot_description import panda_probe_urdf_path
+from us_common.ros import qos
+from us_common.ros.conversions import wrench_to_array
+from us_common.ros.node_main import node_main, quiet_shutdown
+from us_common.ros.parameters import NodeParameters
+
 from .controller import AdmittanceController, ControlOutput, State
 from .kinematics import PandaProbeKinematics
-from .params import MODES, AdmittanceParams, ParameterError, ParamSpec, specs
+from .params import MODES, AdmittanceParams, ros_specs
 
 NODE_NAME = "admittance"
 THROTTLE_S = 1.0
-_ROS_TYPES = {
-    (bool, False): ParameterType.PARAMETER_BOOL, (bool, True): ParameterType.PARAMETER_BOOL_ARRAY,
-    (int, False): ParameterType.PARAMETER_INTEGER, (int, True): ParameterType.PARAMETER_INTEGER_ARRAY,
-    (float, False): ParameterType.PARAMETER_DOUBLE, (float, True): ParameterType.PARAMETER_DOUBLE_ARRAY,
-    (str, False): ParameterType.PARAMETER_STRING,
-}
-
-
-def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """ROS descriptor of a parameter: type, description with unit, range, read-only flag."""
-    text = spec.description + (f" [{spec.unit}]" if spec.unit else "")
-    d = ParameterDescriptor(name=spec.name, type=_ROS_TYPES[(spec.kind, spec.length is not None)],
-                            description=text, read_only=not spec.dynamic)
-    constraints = []
-    if spec.length is not None:
-        constraints.append(f"exactly {spec.length} elements")
-    if spec.low is not None:
-        if spec.length is None and spec.kind is float:
-            d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))]
-        elif spec.length is None and spec.kind is int:
-            d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
-        constraints.append(f"{'each element ' if spec.length else ''}in [{spec.low}, {spec.high}]")
-    if spec.choices is not None:
-        constraints.append(f"one of {list(spec.choices)}")
-    d.additional_constraints = "; ".join(constraints)
-    return d
+# dynamic parameters: ROS name -> AdmittanceParams field
+_DYNAMIC = {"mode": "mode", "force.desired_n": "desired_force_n"}
 
 
 class AdmittanceNode(Node):
@@ -76,27 +52,22 @@ class AdmittanceNode(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        self.params = self._declare_parameters()  # raises ParameterError
-        urdf = self.params.urdf_path
-        if not urdf:
-            from us_sim_bridge.robot_model import panda_probe_urdf_path
-
-            urdf = str(panda_probe_urdf_path())
+        self.parameters = NodeParameters(self, ros_specs(), validate=self._validate, apply=self._apply)
+        self.params = AdmittanceParams.from_ros(self.parameters.values)  # raises ParameterError
+        urdf = self.params.urdf_path or str(panda_probe_urdf_path())
         self.controller = AdmittanceController(self.params, PandaProbeKinematics(urdf))
         self._last_key: tuple | None = None
         self._cycles = 0
         self._status_every = max(1, round(self.params.control_rate_hz / self.params.status_rate_hz))
 
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.command_pub = self.create_publisher(Float64MultiArray, "/velocity_controller/commands", reliable)
-        self.status_pub = self.create_publisher(DiagnosticStatus, "/scan/status", reliable)
-        self.create_subscription(JointState, "/joint_states", self._on_joint_state, reliable)
-        self.create_subscription(WrenchStamped, "/ft/wrench", self._on_wrench, qos_profile_sensor_data)
-        self.create_subscription(PoseStamped, "/scan/target_pose", self._on_target, reliable)
+        self.command_pub = self.create_publisher(Float64MultiArray, "/velocity_controller/commands", qos.RELIABLE)
+        self.status_pub = self.create_publisher(DiagnosticStatus, "/scan/status", qos.RELIABLE)
+        self.create_subscription(JointState, "/joint_states", self._on_joint_state, qos.RELIABLE)
+        self.create_subscription(WrenchStamped, "/ft/wrench", self._on_wrench, qos.SENSOR)
+        self.create_subscription(PoseStamped, "/scan/target_pose", self._on_target, qos.RELIABLE)
         self.create_service(Trigger, "~/reset", self._on_reset)
         for mode in MODES:
             self.create_service(Trigger, f"~/set_mode/{mode}", self._mode_service(mode))
-        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.timer = self.create_timer(self.params.dt, self._on_timer)
         self.get_logger().info(
             f"admittance control at {self.params.control_rate_hz:g} Hz "
@@ -104,37 +75,18 @@ class AdmittanceNode(Node):
             f"F_d {self.params.desired_force_n:g} N, hard limit {self.params.hard_force_limit_n:g} N, model {urdf}")
 
     # ------------------------------------------------------------------ parameters
-    def _declare_parameters(self) -> AdmittanceParams:
-        values = {}
-        for _, spec, default in specs():
-            value = list(default) if isinstance(default, tuple) else default
-            try:
-                param = self.declare_parameter(spec.name, value, descriptor(spec))
-            except ParameterException as exc:
-                raise ParameterError(spec.name, str(exc)) from None
-            values[spec.name] = param.value
-        return AdmittanceParams.from_ros(values)
+    def _validate(self, values: dict[str, Any]) -> None:
+        AdmittanceParams.from_ros(values)  # no side effects: raises ParameterError
 
-    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        changes = {}
-        for p in parameters:
-            if p.name == "mode":
-                changes["mode"] = p.value
-            elif p.name == "force.desired_n":
-                changes["desired_force_n"] = p.value
-        if not changes:
-            return SetParametersResult(successful=True)
-        try:
-            updated = self.controller.params.with_values(**changes)
-        except (ParameterError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+    def _apply(self, changes: dict[str, Any]) -> None:
+        updated = self.controller.params.with_values(
+            **{_DYNAMIC[name]: value for name, value in changes.items() if name in _DYNAMIC})
         if "mode" in changes:
             self.controller.set_mode(updated.mode)
             self.get_logger().info(f"mode -> {updated.mode}")
-        if "desired_force_n" in changes:
+        if "force.desired_n" in changes:
             self.controller.set_desired_force(updated.desired_force_n)
             self.get_logger().info(f"desired force -> {updated.desired_force_n:g} N (ramped)")
-        return SetParametersResult(successful=True)
 
     def _mode_service(self, mode: str):
         def handle(_request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -166,9 +118,7 @@ class AdmittanceNode(Node):
                    np.asarray(msg.position, dtype=float))
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
-        f, t = msg.wrench.force, msg.wrench.torque
-        self._feed("/ft/wrench", self.controller.set_wrench, np.array([f.x, f.y, f.z, t.x, t.y, t.z]),
-                   msg.header.frame_id)
+        self._feed("/ft/wrench", self.controller.set_wrench, wrench_to_array(msg.wrench), msg.header.frame_id)
 
     def _on_target(self, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation
@@ -212,6 +162,13 @@ class AdmittanceNode(Node):
         """One zero-velocity command (on shutdown)."""
         self.command_pub.publish(Float64MultiArray(data=[0.0] * 7))
 
+    def destroy_node(self) -> None:
+        """A last zero command while the context is up, then destroy the node."""
+        with quiet_shutdown(self.context):
+            if self.context.ok():
+                self.publish_zero()
+        super().destroy_node()
+
 
 def status_message(out: ControlOutput) -> DiagnosticStatus:
     """/scan/status for one controller output."""
@@ -225,25 +182,7 @@ def status_message(out: ControlOutput) -> DiagnosticStatus:
                             values=[KeyValue(key=k, value=v) for k, v in out.status_values()])
 
 
-def main(args: list[str] | None = None) -> None:
-    """Entry point of ``lib/us_admittance/admittance_node``."""
-    rclpy.init(args=args)
-    try:
-        node = AdmittanceNode()
-    except ParameterError as exc:
-        print(f"admittance_node: refusing to start: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(2)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if rclpy.ok():
-            node.publish_zero()
-        node.destroy_node()
-        rclpy.try_shutdown()
-
+main = node_main(AdmittanceNode, "admittance_node")
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

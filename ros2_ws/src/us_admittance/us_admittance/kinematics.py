@@ -1,6 +1,6 @@
 """Kinematics of the Panda + F/T sensor + probe with Pinocchio (kinematics only, no dynamics).
 
-The model is the URDF the simulator loads (`us_sim_bridge.robot_model.panda_probe_urdf_path`);
+The model is the URDF the simulator loads (`us_common.robot_description.panda_probe_urdf_path`);
 its inertias are placeholders and are never used. Frames: ``panda_link0`` (= ``world``) is the
 base; ``probe`` is the probe-face centre, z along the beam into tissue, x along the array.
 
@@ -16,22 +16,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from us_common.geometry import Pose
+
 ARM_JOINTS: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
 BASE_FRAME = "panda_link0"
 PROBE_FRAME = "probe"
-
-
-@dataclass(frozen=True)
-class Pose:
-    """Pose of a frame in the world: ``position`` (3,) m and ``rotation`` (3, 3) (columns = axes)."""
-
-    position: np.ndarray
-    rotation: np.ndarray
-
-    @property
-    def probe_axis(self) -> np.ndarray:
-        """The frame's z axis in world coordinates (for ``probe``: the beam direction)."""
-        return self.rotation[:, 2]
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The controller's parameters: one validated, immutable dataclass shared by the core and the node.
 
-Every field carries a `ParamSpec` (its ROS parameter name, unit, per-element range, length,
+Every field carries a `us_common.parameters.ParameterSpec` (its ROS parameter name, unit, per-element range, length,
 allowed choices, description). The node declares exactly these parameters, with these ranges,
 and builds an `AdmittanceParams` from them; the core reads nothing else. `AdmittanceParams`
 validates itself on construction (ranges, lengths, cross-field rules) and raises
@@ -16,73 +16,23 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Mapping
 
+from us_common.parameters import ParameterError, ParameterSpec, check_values
+from us_common.robot_description import REST_POSTURE
+
 MODES: tuple[str, ...] = ("hand_guiding", "tracking", "hold")
 PROBE_AXIS = 2  # index of the probe z axis (beam) in a probe-frame 6-vector
-
-# Elbow-up posture with the probe pointing down in front of the robot (rad), as the simulator's rest posture.
-READY_POSTURE: tuple[float, ...] = (0.0, -0.2, 0.0, -2.2, 0.0, 2.0, 0.785)
-
-
-class ParameterError(ValueError):
-    """A parameter value is invalid; ``name`` is the ROS parameter name."""
-
-    def __init__(self, name: str, message: str) -> None:
-        super().__init__(f"parameter '{name}': {message}")
-        self.name = name
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """How a field is exposed as a ROS parameter and what values it accepts."""
-
-    name: str
-    description: str
-    kind: type  # element type: float, int, bool or str
-    unit: str = ""
-    low: float | None = None  # per element, inclusive
-    high: float | None = None  # per element, inclusive
-    length: int | None = None  # None: scalar
-    choices: tuple[str, ...] | None = None
-    dynamic: bool = False  # may change while the node runs
-
-    def check(self, value: Any) -> None:
-        """Raise `ParameterError` unless ``value`` fits this spec (type, length, range, choices)."""
-        shown = list(value) if self.length is not None and isinstance(value, (tuple, list)) else value
-        if self.length is not None:
-            if not isinstance(value, (tuple, list)) or len(value) != self.length:
-                raise ParameterError(self.name, f"must be a list of {self.length} {self.kind.__name__}, got {shown!r}")
-            items = tuple(value)
-        else:
-            items = (value,)
-        for item in items:
-            if self.kind is float:
-                ok = isinstance(item, (int, float)) and not isinstance(item, bool)
-            elif self.kind is int:
-                ok = isinstance(item, int) and not isinstance(item, bool)
-            else:
-                ok = isinstance(item, self.kind)
-            if not ok:
-                raise ParameterError(self.name, f"must be {self.kind.__name__}, got {shown!r}")
-            if self.kind in (float, int):
-                if not math.isfinite(item):
-                    raise ParameterError(self.name, f"must be finite, got {shown!r}")
-                if (self.low is not None and item < self.low) or (self.high is not None and item > self.high):
-                    raise ParameterError(self.name, f"must be in [{self.low}, {self.high}] {self.unit}, got {shown!r}")
-        if self.choices is not None and value not in self.choices:
-            raise ParameterError(self.name, f"must be one of {list(self.choices)}, got {value!r}")
 
 
 def _p(default: Any, name: str, description: str, unit: str = "", low: float | None = None,
        high: float | None = None, length: int | None = None, choices: tuple[str, ...] | None = None,
        dynamic: bool = False) -> Any:
-    kind = type(default[0]) if length is not None else type(default)
-    spec = ParamSpec(name, description, kind, unit, low, high, length, choices, dynamic)
+    spec = ParameterSpec(name, default, description, unit, low, high, length, choices, dynamic)
     return field(default=default, metadata={"spec": spec})
 
 
 @dataclass(frozen=True)
 class AdmittanceParams:
-    """All controller parameters (see each field's `ParamSpec`; defaults = config/admittance.yaml)."""
+    """All controller parameters (see each field's `ParameterSpec`; defaults = config/admittance.yaml)."""
 
     mode: str = _p("hold", "mode", "Control mode: hand_guiding (free in the surface plane, force along the "
                    "probe axis), tracking (follow /scan/target_pose), hold (keep the pose).",
@@ -91,8 +41,8 @@ class AdmittanceParams:
                                 "Hz", 50.0, 1000.0)
     status_rate_hz: float = _p(10.0, "status_rate_hz", "Rate of /scan/status (also sent at once on a "
                                "state or fault change).", "Hz", 0.5, 100.0)
-    urdf_path: str = _p("", "robot.urdf_path", "URDF of the arm + probe; empty: the simulator's model "
-                        "(us_sim_bridge.robot_model.panda_probe_urdf_path()).")
+    urdf_path: str = _p("", "robot.urdf_path", "URDF of the arm + probe; empty: the robot description's "
+                        "model (us_common.robot_description.panda_probe_urdf_path()).")
 
     # admittance law  M a + D v + K (x - x_ref) = W_ext - W_set   (probe frame)
     selected_axes: tuple[bool, ...] = _p((True,) * 6, "admittance.selected_axes",
@@ -192,21 +142,15 @@ class AdmittanceParams:
     joint_limit_margin_rad: float = _p(0.1, "ik.joint_limit_margin_rad", "Within this distance of a "
                                        "joint limit the velocity towards it falls linearly to zero.",
                                        "rad", 0.01, 0.5)
-    posture: tuple[float, ...] = _p(READY_POSTURE, "ik.posture", "Joint posture the null-space term "
-                                    "pulls towards.", "rad", -3.2, 4.0, 7)
+    posture: tuple[float, ...] = _p(REST_POSTURE, "ik.posture", "Joint posture the null-space term "
+                                    "pulls towards (default: the robot description's rest posture).",
+                                    "rad", -3.2, 4.0, 7)
     posture_gain: float = _p(0.2, "ik.posture_gain", "Gain of the null-space posture term (0: off).",
                              "1/s", 0.0, 10.0)
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            spec: ParamSpec = f.metadata["spec"]
-            value = getattr(self, f.name)
-            if spec.length is not None and isinstance(value, list):
-                value = tuple(value)
-            spec.check(value)
-            if spec.kind is float:  # store ints given for float parameters as floats
-                value = tuple(float(v) for v in value) if spec.length is not None else float(value)
-            object.__setattr__(self, f.name, value)
+        for f in fields(self):  # checked, ints given for floats stored as floats, arrays as tuples
+            object.__setattr__(self, f.name, f.metadata["spec"].check(getattr(self, f.name)))
         self._check_cross_field_rules()
 
     def _check_cross_field_rules(self) -> None:
@@ -248,31 +192,23 @@ class AdmittanceParams:
     def from_ros(cls, values: Mapping[str, Any]) -> "AdmittanceParams":
         """Build from {ROS parameter name: value}; missing names keep their defaults.
 
-        Unknown names raise `ParameterError` (a misspelt parameter is a configuration error).
+        Raises:
+            ParameterError: an unknown name (a misspelt parameter is a configuration error), or a
+                value that breaks its spec or a cross-field rule.
         """
-        by_ros = {f.metadata["spec"].name: f for f in fields(cls)}
-        unknown = sorted(set(values) - set(by_ros))
-        if unknown:
-            raise ParameterError(unknown[0], f"unknown parameter (known: {sorted(by_ros)})")
-        kwargs = {}
-        for ros_name, value in values.items():
-            f = by_ros[ros_name]
-            kwargs[f.name] = _from_ros_value(f.metadata["spec"], value)
-        return cls(**kwargs)
+        checked = check_values(ros_specs(), values)
+        return cls(**{f.name: checked[f.metadata["spec"].name] for f in fields(cls)})
 
 
-def specs() -> list[tuple[str, ParamSpec, Any]]:
+def specs() -> list[tuple[str, ParameterSpec, Any]]:
     """[(attribute name, spec, default)] of every parameter, in declaration order."""
     return [(f.name, f.metadata["spec"], f.default) for f in fields(AdmittanceParams)]
 
 
+def ros_specs() -> tuple[ParameterSpec, ...]:
+    """The specs alone, in declaration order (what the node declares)."""
+    return tuple(f.metadata["spec"] for f in fields(AdmittanceParams))
+
+
 def _to_ros_value(value: Any) -> Any:
     return list(value) if isinstance(value, tuple) else value
-
-
-def _from_ros_value(spec: ParamSpec, value: Any) -> Any:
-    if spec.length is None:
-        return value
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
-        raise ParameterError(spec.name, f"must be a list of {spec.length} elements, got {value!r}")
-    return tuple(value.tolist() if hasattr(value, "tolist") else value)

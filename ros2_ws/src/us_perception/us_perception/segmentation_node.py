@@ -13,7 +13,7 @@ A thin rclpy wrapper around `us_perception.Segmenter` and `us_perception.mask_fe
 - a bad frame (wrong encoding, step or data size, empty image) is dropped with a throttled error;
   the node keeps running.
 
-Parameters (config/segmentation.yaml): ``model_path`` ('' = the committed weights), ``threshold``,
+Parameters (config/segmentation.yaml, `SPECS`): ``model_path`` ('' = the committed weights), ``threshold``,
 ``min_area_px`` (smaller mask components are removed before the mask and features are published),
 ``row_spacing_m`` / ``col_spacing_m`` (pixel size in depth / lateral), ``probe_frame``,
 ``num_threads`` (torch CPU threads).
@@ -26,94 +26,71 @@ import os
 # threads on a shared machine are several times slower than 1. An explicit setting wins.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-import numpy as np  # noqa: E402
-import rclpy  # noqa: E402
+import sys  # noqa: E402
+from typing import Any  # noqa: E402
+
 import torch  # noqa: E402
 from geometry_msgs.msg import PointStamped  # noqa: E402
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor  # noqa: E402
-from rclpy.executors import ExternalShutdownException  # noqa: E402
 from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import QoSProfile, qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
-from std_msgs.msg import Float32MultiArray, MultiArrayDimension, MultiArrayLayout  # noqa: E402
+from std_msgs.msg import Float32MultiArray  # noqa: E402
+
+from us_common.parameters import ParameterSpec  # noqa: E402
+from us_common.ros import qos  # noqa: E402
+from us_common.ros.conversions import image_from_msg, image_msg, labelled_array  # noqa: E402
+from us_common.ros.node_main import node_main  # noqa: E402
+from us_common.ros.parameters import NodeParameters  # noqa: E402
 
 from .features import FEATURE_ORDER, mask_features  # noqa: E402
 from .segmenter import Segmenter, remove_small_components  # noqa: E402
 
+NODE_NAME = "segmentation"
 ACCEPTED_ENCODINGS = ("mono8", "8UC1")
 ERROR_THROTTLE_S = 2.0
 
-
-def image_from_msg(msg: Image) -> np.ndarray:
-    """uint8 (H, W) view of a mono8 Image message; ValueError saying what is wrong with it."""
-    if msg.encoding not in ACCEPTED_ENCODINGS:
-        raise ValueError(f"encoding '{msg.encoding}' not supported (expected mono8)")
-    if msg.height == 0 or msg.width == 0:
-        raise ValueError(f"empty image ({msg.width} x {msg.height})")
-    if msg.step < msg.width:
-        raise ValueError(f"step {msg.step} < width {msg.width} for mono8")
-    if len(msg.data) != msg.step * msg.height:
-        raise ValueError(f"data holds {len(msg.data)} bytes, expected step x height = {msg.step} x {msg.height}")
-    rows = np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.step)
-    return rows[:, :msg.width]
-
-
-def _descriptor(text: str, *, lo: float | None = None, hi: float | None = None, integer: bool = False,
-                read_only: bool = False) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if integer and lo is not None:
-        d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-    elif lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-    return d
+SPECS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("model_path", "", "U-Net weights file; empty = the weights committed with us_perception"),
+    ParameterSpec("threshold", 0.5, "seroma probability above which a pixel is in the mask", "", 0.01, 0.99,
+                  dynamic=True),
+    ParameterSpec("min_area_px", 20, "mask components smaller than this (pixels) are removed", "", 0, 1_000_000,
+                  dynamic=True),
+    ParameterSpec("row_spacing_m", 0.055 / 256, "pixel size along depth (rows)", "m", 1e-6, 0.01, dynamic=True),
+    ParameterSpec("col_spacing_m", 0.040 / 256, "pixel size along the array (columns)", "m", 1e-6, 0.01,
+                  dynamic=True),
+    ParameterSpec("probe_frame", "probe", "frame_id of /us/seroma"),
+    ParameterSpec("num_threads", 2, "torch CPU threads", "", 1, 64),
+)
 
 
 class SegmentationNode(Node):
     """See the module docstring."""
 
-    def __init__(self) -> None:
-        super().__init__("segmentation_node")
-        p = self.declare_parameter
-        model_path = p("model_path", "", _descriptor(
-            "U-Net weights file; empty = the weights committed with us_perception", read_only=True)).value
-        threads = p("num_threads", 2, _descriptor("torch CPU threads", lo=1, hi=64, integer=True,
-                                                  read_only=True)).value
-        p("threshold", 0.5, _descriptor("seroma probability above which a pixel is in the mask", lo=0.01, hi=0.99))
-        p("min_area_px", 20, _descriptor("mask components smaller than this (pixels) are removed",
-                                         lo=0, hi=1_000_000, integer=True))
-        p("row_spacing_m", 0.055 / 256, _descriptor("pixel size along depth (rows), m", lo=1e-6, hi=0.01))
-        p("col_spacing_m", 0.040 / 256, _descriptor("pixel size along the array (columns), m", lo=1e-6, hi=0.01))
-        p("probe_frame", "probe", _descriptor("frame_id of /us/seroma", read_only=True))
-        torch.set_num_threads(int(threads))
-        self._segmenter = Segmenter(model_path or None, threshold=self.get_parameter("threshold").value)
-        self._read_tunables()
-        self.add_post_set_parameters_callback(self._on_parameters)
-        self._frame = self.get_parameter("probe_frame").value
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.parameters = NodeParameters(self, SPECS, apply=self._apply)
+        values = self.parameters.values
+        torch.set_num_threads(values["num_threads"])
+        self._segmenter = Segmenter(values["model_path"] or None, threshold=values["threshold"])
+        self._apply(values)
+        self._frame = values["probe_frame"]
         self._dropped = 0
 
-        sensor_in = QoSProfile(depth=1, reliability=qos_profile_sensor_data.reliability,
-                               durability=qos_profile_sensor_data.durability,
-                               history=qos_profile_sensor_data.history)
-        self._mask_pub = self.create_publisher(Image, "/us/mask", qos_profile_sensor_data)
-        self._features_pub = self.create_publisher(Float32MultiArray, "/us/features", 10)
-        self._seroma_pub = self.create_publisher(PointStamped, "/us/seroma", 10)
-        self.create_subscription(Image, "/us/image", self._on_image, sensor_in)
+        self._mask_pub = self.create_publisher(Image, "/us/mask", qos.SENSOR)
+        self._features_pub = self.create_publisher(Float32MultiArray, "/us/features", qos.RELIABLE)
+        self._seroma_pub = self.create_publisher(PointStamped, "/us/seroma", qos.RELIABLE)
+        self.create_subscription(Image, "/us/image", self._on_image, qos.SENSOR_LATEST)
         self.get_logger().info(f"segmenting /us/image with {self._segmenter.weights} "
-                               f"({self._segmenter.config.image_size} px grid, {threads} threads)")
+                               f"({self._segmenter.config.image_size} px grid, {values['num_threads']} threads)")
 
-    def _read_tunables(self) -> None:
-        self._segmenter.threshold = float(self.get_parameter("threshold").value)
-        self._min_area = int(self.get_parameter("min_area_px").value)
-        self._spacing = (float(self.get_parameter("row_spacing_m").value),
-                         float(self.get_parameter("col_spacing_m").value))
-
-    def _on_parameters(self, params: list[Parameter]) -> None:
-        self._read_tunables()
+    def _apply(self, _changes: dict[str, Any]) -> None:
+        values = self.parameters.values
+        self._segmenter.threshold = values["threshold"]
+        self._min_area = values["min_area_px"]
+        self._spacing = (values["row_spacing_m"], values["col_spacing_m"])
 
     def _on_image(self, msg: Image) -> None:
         try:
-            image = image_from_msg(msg)
+            image = image_from_msg(msg, ACCEPTED_ENCODINGS)
             mask = remove_small_components(self._segmenter(image), self._min_area)
         except ValueError as exc:
             self._dropped += 1
@@ -123,14 +100,8 @@ class SegmentationNode(Node):
         features = mask_features(mask, self._spacing)
         values = [float(v) for v in features.as_array()]
 
-        out = Image(header=msg.header, height=mask.shape[0], width=mask.shape[1], encoding="mono8",
-                    is_bigendian=0, step=mask.shape[1])
-        out.data = (mask.astype(np.uint8) * 255).tobytes()
-        self._mask_pub.publish(out)
-        layout = MultiArrayLayout(dim=[MultiArrayDimension(label=",".join(FEATURE_ORDER), size=len(FEATURE_ORDER),
-                                                      stride=len(FEATURE_ORDER))],
-                                  data_offset=0)
-        self._features_pub.publish(Float32MultiArray(layout=layout, data=values))
+        self._mask_pub.publish(image_msg(mask.astype(bool), msg.header))
+        self._features_pub.publish(labelled_array(FEATURE_ORDER, values))
         if features.visible:
             point = PointStamped()
             point.header.stamp = msg.header.stamp
@@ -139,20 +110,7 @@ class SegmentationNode(Node):
             self._seroma_pub.publish(point)
 
 
-def main(args: list[str] | None = None) -> None:
-    """Entry point (``ros2 run us_perception segmentation_node``)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SegmentationNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-
+main = node_main(SegmentationNode, "segmentation_node")
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

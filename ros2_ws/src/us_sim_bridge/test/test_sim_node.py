@@ -28,7 +28,7 @@ from std_msgs.msg import Float32MultiArray, Float64MultiArray, String  # noqa: E
 from std_srvs.srv import Trigger  # noqa: E402
 
 from us_sim_bridge.image_plane import ImagePlane  # noqa: E402
-from us_sim_bridge.robot_model import DEFAULT_PROBE  # noqa: E402
+from us_common.robot_description import DEFAULT_PROBE  # noqa: E402
 from us_sim_bridge.scenario import generate_scenarios, save_scenarios  # noqa: E402
 
 pytestmark = pytest.mark.ros

@@ -2,32 +2,18 @@
 from pathlib import Path
 
 import pytest
-import yaml
 
+from us_common.parameters import ParameterError, parameter_file_mismatches, read_parameter_file
 from us_sim_bridge.scenario import OperationArea, generate_scenarios, save_scenarios
-from us_sim_bridge.sim_params import SPECS, ParameterError, SimNodeParams, scenario_from_params
+from us_sim_bridge.sim_params import SPECS, SimNodeParams, scenario_from_params
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "sim.yaml"
 
 
-def _flatten(tree: dict, prefix: str = "") -> dict:
-    out = {}
-    for key, value in tree.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            out.update(_flatten(value, name + "."))
-        else:
-            out[name] = value
-    return out
-
-
 def test_config_matches_the_specs():
-    values = _flatten(yaml.safe_load(CONFIG.read_text())["/**"]["ros__parameters"])
-    assert values.pop("use_sim_time") is False  # the sim is the clock
-    assert set(values) == {s.name for s in SPECS}
-    for spec in SPECS:
-        assert values[spec.name] == spec.default, spec.name
-        assert type(values[spec.name]) is type(spec.default), spec.name
+    values = read_parameter_file(CONFIG)
+    assert values["use_sim_time"] is False  # the sim is the clock
+    assert parameter_file_mismatches(values, SPECS) == []  # same names, values and types
 
 
 def test_defaults_build_the_default_world_config():
@@ -50,7 +36,7 @@ def test_defaults_build_the_default_world_config():
 def test_bad_values_name_the_parameter(name, value, message):
     with pytest.raises(ParameterError, match=message) as info:
         SimNodeParams.from_values({name: value})
-    assert f"'{name}'" in str(info.value)
+    assert f"'{name}'" in str(info.value) and info.value.name == name
 
 
 def test_scenario_selection(tmp_path):

@@ -6,7 +6,7 @@ import pytest
 
 from us_sim_bridge.contact_model import indentation_for_force, static_normal_force
 from us_sim_bridge.ft_sensor import tool_gravity_reading
-from us_sim_bridge.robot_model import DEFAULT_PROBE
+from us_common.robot_description import DEFAULT_PROBE
 from us_sim_bridge.scenario import OperationArea, Scenario, generate_scenarios
 from us_sim_bridge.world import SimConfig, SimWorld
 

@@ -33,8 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from us_common.geometry import Pose
+
 from .image_plane import ImagePlane
-from .phantom import Phantom, Pose, spherical_direction
+from .phantom import Phantom, spherical_direction
 from .scenario import ProbeStart, Scenario
 
 FEATURE_NAMES = ("area_m2", "centroid_lateral_m", "centroid_depth_m", "visible")

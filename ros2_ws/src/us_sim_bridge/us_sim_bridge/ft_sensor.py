@@ -51,7 +51,7 @@ def tool_gravity_reading(mass_kg: float, com_in_probe_m: np.ndarray, probe_rotat
     """What the sensor reads at rest, out of contact, from the tool's weight alone (6,, probe frame).
 
     ``mass_kg`` and ``com_in_probe_m`` are those of everything below the measuring joint
-    (`us_sim_bridge.robot_model.ProbeGeometry.tool_mass_kg` / ``tool_com_in_probe_m``).
+    (`us_common.robot_description.ProbeGeometry.tool_mass_kg` / ``tool_com_in_probe_m``).
     """
     r_p = np.asarray(probe_rotation_world, dtype=float)
     weight_probe = r_p.T @ (mass_kg * np.asarray(gravity_world, dtype=float))

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from us_common.geometry import Pose
+
 from .image_plane import ImagePlane
 
 
@@ -29,33 +31,6 @@ def rot_z(angle_rad: float) -> np.ndarray:
     """Rotation matrix about z (3, 3)."""
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-@dataclass(frozen=True)
-class Pose:
-    """A rigid transform: ``position`` (3,) and ``rotation`` (3, 3) of a child frame in a parent.
-
-    Columns of ``rotation`` are the child's axes expressed in the parent frame.
-    """
-
-    position: np.ndarray
-    rotation: np.ndarray
-
-    def transform_point(self, point: np.ndarray) -> np.ndarray:
-        """Child-frame point(s) (..., 3) -> parent frame."""
-        return np.asarray(point) @ self.rotation.T + self.position
-
-    def inverse_transform_point(self, point: np.ndarray) -> np.ndarray:
-        """Parent-frame point(s) (..., 3) -> child frame."""
-        return (np.asarray(point) - self.position) @ self.rotation
-
-    def compose(self, child: "Pose") -> "Pose":
-        """self * child: ``child`` is given in this pose's frame; result in this pose's parent."""
-        return Pose(self.transform_point(child.position), self.rotation @ child.rotation)
-
-    def inverse(self) -> "Pose":
-        """The inverse transform."""
-        return Pose(-self.rotation.T @ self.position, self.rotation.T.copy())
 
 
 @dataclass(frozen=True)

@@ -29,9 +29,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from us_common.geometry import Pose
+
 from .contact_model import indentation_for_force
 from .image_plane import ImagePlane
-from .phantom import Phantom, Pose
+from .phantom import Phantom
 from .scenario import Scenario, load_scenarios, scenario_seed
 from .ultrasound_renderer import RenderParams, RenderResult, UltrasoundRenderer, column_indentation, \
     coupling_from_indentation

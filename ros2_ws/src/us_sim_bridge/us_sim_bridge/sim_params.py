@@ -1,68 +1,52 @@
-"""Parameters of ``sim_node`` (ROS-free): names, defaults, ranges, descriptions, and the SimConfig.
+"""Parameters of ``sim_node`` (ROS-free): the specs, and the SimConfig and RunnerConfig they give.
 
-The node declares exactly these (with ROS descriptors), ``config/sim.yaml`` holds their defaults
-(a test keeps the two equal), and `SimNodeParams.from_values` checks a full set and builds the
-`SimConfig` of the world. ``dynamic`` parameters may change while the node runs; the scenario
-selection takes effect at the next ``~/reset``.
+The node declares exactly these (`us_common.ros.parameters`), ``config/sim.yaml`` holds their
+defaults (a test keeps the two equal), and `SimNodeParams.from_values` checks a full set and
+builds the `SimConfig` of the world and the `RunnerConfig` of the runner. ``dynamic`` parameters
+may change while the node runs; the scenario selection takes effect at the next ``~/reset``.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from typing import Any
+
+from us_common.parameters import ParameterSpec, check_values
 
 from .contact_model import ContactParams
 from .ultrasound_renderer import RenderParams
 from .scenario import OperationArea, Scenario, generate_scenarios, load_scenarios
+from .sim_runner import RunnerConfig
 from .world import SimConfig
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """One ROS parameter: default (its type fixes the ROS type), inclusive range, unit."""
-
-    name: str
-    default: Any
-    description: str
-    unit: str = ""
-    low: float | None = None
-    high: float | None = None
-    length: int | None = None  # arrays: exact number of elements
-    dynamic: bool = False
-
-
-SPECS: tuple[ParamSpec, ...] = (
-    ParamSpec("physics_rate_hz", 500.0, "fixed physics step rate", "Hz", 60.0, 5000.0),
-    ParamSpec("state_rate_hz", 250.0, "rate of /clock, /joint_states, /ft/wrench and /probe/pose "
-              "(sim time; rounded to a whole number of physics steps)", "Hz", 1.0, 5000.0),
-    ParamSpec("image_rate_hz", 30.0, "rate of /us/image and the ground truth (sim time)", "Hz", 0.0, 200.0),
-    ParamSpec("real_time_factor", 1.0, "pace the loop at this multiple of real time; 0 = as fast as possible",
-              "", 0.0, 1000.0, dynamic=True),
-    ParamSpec("command_timeout_s", 0.1, "no valid velocity command for this long (sim time): zero velocity",
-              "s", 0.001, 10.0),
-    ParamSpec("hand_wrench_timeout_s", 0.1, "no hand wrench message for this long (sim time): the hand lets go",
-              "s", 0.001, 10.0),
-    ParamSpec("scenario_file", "", "scenario file (JSON v1) read at start and on ~/reset; '' = draw one with 'seed'",
-              dynamic=True),
-    ParamSpec("scenario_index", 0, "index of the scenario in scenario_file", "", 0, 1_000_000, dynamic=True),
-    ParamSpec("seed", 0, "seed of the random scenario when scenario_file is ''", "", 0, 2**31 - 1, dynamic=True),
-    ParamSpec("start_force_n", 2.0, "static contact force of the start pose (sets its indentation)", "N", 0.0, 20.0),
-    ParamSpec("payload_kg", 0.0, "extra mass at the probe face centre", "kg", 0.0, 5.0),
-    ParamSpec("operation_area.center_xy_m", [0.5, 0.0], "centre of the operation area on the table, world frame",
-              "m", -2.0, 2.0, length=2),
-    ParamSpec("operation_area.radius_m", 0.114, "radius of the operation area", "m", 0.0, 1.0),
-    ParamSpec("contact.stiffness_n_per_m_1_5", 3.0e4, "k of the tissue law F = k d^1.5 (1 + c d_dot)",
-              "N/m^1.5", 1.0e2, 1.0e7),
-    ParamSpec("contact.damping_s_per_m", 2.0, "c of the tissue law (Hunt-Crossley damping)", "s/m", 0.0, 100.0),
-    ParamSpec("contact.friction_coefficient", 0.1, "probe-on-gel friction coefficient", "", 0.0, 2.0),
-    ParamSpec("image.gain_db", 0.0, "display gain of the ultrasound image", "dB", -40.0, 40.0),
-    ParamSpec("image.noise_amplitude", 0.02, "electronic noise amplitude, relative to mean tissue", "", 0.0, 1.0),
-    ParamSpec("image.dynamic_range_db", 55.0, "log-compression dynamic range", "dB", 10.0, 100.0),
+SPECS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("physics_rate_hz", 500.0, "fixed physics step rate", "Hz", 60.0, 5000.0),
+    ParameterSpec("state_rate_hz", 250.0, "rate of /clock, /joint_states, /ft/wrench and /probe/pose "
+                  "(sim time; rounded to a whole number of physics steps)", "Hz", 1.0, 5000.0),
+    ParameterSpec("image_rate_hz", 30.0, "rate of /us/image and the ground truth (sim time)", "Hz", 0.0, 200.0),
+    ParameterSpec("real_time_factor", 1.0, "pace the loop at this multiple of real time; 0 = as fast as possible",
+                  "", 0.0, 1000.0, dynamic=True),
+    ParameterSpec("command_timeout_s", 0.1, "no valid velocity command for this long (sim time): zero velocity",
+                  "s", 0.001, 10.0),
+    ParameterSpec("hand_wrench_timeout_s", 0.1, "no hand wrench message for this long (sim time): the hand lets go",
+                  "s", 0.001, 10.0),
+    ParameterSpec("scenario_file", "", "scenario file (JSON v1) read at start and on ~/reset; '' = draw one with 'seed'",
+                  dynamic=True),
+    ParameterSpec("scenario_index", 0, "index of the scenario in scenario_file", "", 0, 1_000_000, dynamic=True),
+    ParameterSpec("seed", 0, "seed of the random scenario when scenario_file is ''", "", 0, 2**31 - 1, dynamic=True),
+    ParameterSpec("start_force_n", 2.0, "static contact force of the start pose (sets its indentation)", "N", 0.0, 20.0),
+    ParameterSpec("payload_kg", 0.0, "extra mass at the probe face centre", "kg", 0.0, 5.0),
+    ParameterSpec("operation_area.center_xy_m", [0.5, 0.0], "centre of the operation area on the table, world frame",
+                  "m", -2.0, 2.0, length=2),
+    ParameterSpec("operation_area.radius_m", 0.114, "radius of the operation area", "m", 0.0, 1.0),
+    ParameterSpec("contact.stiffness_n_per_m_1_5", 3.0e4, "k of the tissue law F = k d^1.5 (1 + c d_dot)",
+                  "N/m^1.5", 1.0e2, 1.0e7),
+    ParameterSpec("contact.damping_s_per_m", 2.0, "c of the tissue law (Hunt-Crossley damping)", "s/m", 0.0, 100.0),
+    ParameterSpec("contact.friction_coefficient", 0.1, "probe-on-gel friction coefficient", "", 0.0, 2.0),
+    ParameterSpec("image.gain_db", 0.0, "display gain of the ultrasound image", "dB", -40.0, 40.0),
+    ParameterSpec("image.noise_amplitude", 0.02, "electronic noise amplitude, relative to mean tissue", "", 0.0, 1.0),
+    ParameterSpec("image.dynamic_range_db", 55.0, "log-compression dynamic range", "dB", 10.0, 100.0),
 )
-
-
-class ParameterError(ValueError):
-    """A parameter value the node cannot use; the message names the parameter."""
 
 
 @dataclass(frozen=True)
@@ -73,12 +57,12 @@ class SimNodeParams:
 
     @classmethod
     def from_values(cls, values: dict) -> "SimNodeParams":
-        """Check every value against its spec (type, length, range)."""
-        checked = {}
-        for spec in SPECS:
-            value = values.get(spec.name, spec.default)
-            checked[spec.name] = _check(spec, value)
-        return cls(checked)
+        """Check every value against its spec (type, length, range); missing names keep their defaults.
+
+        Raises:
+            ParameterError: naming the parameter and the rule it breaks.
+        """
+        return cls(check_values(SPECS, values))
 
     def __getitem__(self, name: str) -> Any:
         return self.values[name]
@@ -87,6 +71,13 @@ class SimNodeParams:
     def steps_per_state(self) -> int:
         """Physics steps between state messages (>= 1)."""
         return max(1, round(self["physics_rate_hz"] / self["state_rate_hz"]))
+
+    def runner_config(self) -> RunnerConfig:
+        """Timing of the `SimRunner`."""
+        return RunnerConfig(steps_per_state=self.steps_per_state, image_rate_hz=float(self["image_rate_hz"]),
+                            command_timeout_s=float(self["command_timeout_s"]),
+                            hand_wrench_timeout_s=float(self["hand_wrench_timeout_s"]),
+                            real_time_factor=float(self["real_time_factor"]))
 
     def sim_config(self) -> SimConfig:
         """The world's configuration."""
@@ -105,34 +96,6 @@ class SimNodeParams:
                            noise_amplitude=float(self["image.noise_amplitude"]),
                            dynamic_range_db=float(self["image.dynamic_range_db"])),
         )
-
-
-def _check(spec: ParamSpec, value: Any) -> Any:
-    kind = type(spec.default)
-    if spec.length is not None:
-        if not isinstance(value, (list, tuple)) or len(value) != spec.length:
-            raise ParameterError(f"parameter '{spec.name}': needs exactly {spec.length} numbers, got {value!r}")
-        items = [_scalar(spec, v, float) for v in value]
-        return items
-    return _scalar(spec, value, kind)
-
-
-def _scalar(spec: ParamSpec, value: Any, kind: type) -> Any:
-    if kind is str:
-        if not isinstance(value, str):
-            raise ParameterError(f"parameter '{spec.name}': needs a string, got {value!r}")
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"parameter '{spec.name}': needs a number, got {value!r}")
-    if kind is int and not float(value).is_integer():
-        raise ParameterError(f"parameter '{spec.name}': needs an integer, got {value!r}")
-    number = kind(value)
-    if not math.isfinite(number):
-        raise ParameterError(f"parameter '{spec.name}': must be finite, got {value!r}")
-    if spec.low is not None and not spec.low <= number <= spec.high:
-        raise ParameterError(
-            f"parameter '{spec.name}': {number} is outside [{spec.low}, {spec.high}] {spec.unit}".rstrip())
-    return number
 
 
 def scenario_from_params(params: SimNodeParams, area: OperationArea) -> Scenario:

@@ -32,8 +32,10 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from us_common.geometry import Pose
+
 from .image_plane import ImagePlane
-from .phantom import Phantom, Pose
+from .phantom import Phantom
 from .tissue_field import TissueField
 
 _NP_PER_DB = 1.0 / 8.685889638

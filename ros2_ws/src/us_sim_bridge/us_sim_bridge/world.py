@@ -39,21 +39,21 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet as pb
 
+from us_common.geometry import Pose
+from us_common.robot_description import (ARM_JOINT_NAMES, DEFAULT_PROBE, FT_SENSOR_JOINT, FT_SENSOR_LINK, PROBE_LINK,
+                                         REST_POSTURE, ProbeGeometry, panda_probe_urdf_path)
+
 from .contact_model import ContactParams, contact_force, face_sphere_contact, indentation_for_force
 from .ft_sensor import reaction_to_probe_wrench
 from .ik import IkResult, link_pose, solve_link_pose
 from .image_plane import ImagePlane
-from .phantom import Phantom, Pose
-from .robot_model import (ARM_JOINT_NAMES, DEFAULT_PROBE, FT_SENSOR_JOINT, FT_SENSOR_LINK, PROBE_LINK,
-                          ProbeGeometry, panda_probe_urdf_path)
+from .phantom import Phantom
 from .scenario import OperationArea, Scenario, generate_scenarios, scenario_from_json, scenario_seed
 from .ultrasound_renderer import RenderParams, RenderResult, UltrasoundRenderer
 from .vec3 import cross3
 
 # Franka Emika Panda joint acceleration limits (rad/s^2), from the robot's datasheet
 FRANKA_JOINT_ACCELERATION_LIMITS: tuple[float, ...] = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)
-# rest posture of the IK null space: elbow up, probe pointing down in front of the robot
-REST_POSTURE: tuple[float, ...] = (0.0, -0.2, 0.0, -2.2, 0.0, 2.0, math.pi / 4)
 # joint servo: PyBullet motor gains on the position and velocity errors (per step)
 _POSITION_GAIN = 0.3
 _VELOCITY_GAIN = 1.0

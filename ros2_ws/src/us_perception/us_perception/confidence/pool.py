@@ -11,12 +11,15 @@ stays that of one solve. Maps are bit-identical to those of a `ConfidenceMapper`
 The workers are threads when the solver is "grid": its C kernel runs without the GIL (ctypes
 releases it), as do numpy's large array operations. With "cholmod" they are processes, since
 cvxopt holds the GIL while CHOLMOD factorises; those are started with "spawn" (a forked child of
-a process that runs DDS or torch threads can deadlock).
+a process that runs DDS or torch threads can deadlock) and ignore SIGINT: a graph is stopped by
+signalling the node's whole process group, and the node closes its pool itself (a worker
+interrupted mid-solve would only print a traceback).
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import signal
 import threading
 from collections import deque
 from collections.abc import Iterable, Iterator
@@ -43,6 +46,11 @@ def _start_worker(
     _WORKER.mapper = ConfidenceMapper(alpha, beta, gamma, downsample=downsample, solver=solver, threads=threads)
     if image_shape is not None:
         _WORKER.mapper(np.zeros(image_shape))  # builds the solver for this shape now, not on the first frame
+
+
+def _start_process_worker(*initargs: object) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool (module docstring)
+    _start_worker(*initargs)  # type: ignore[arg-type]
 
 
 def _map_in_worker(image: np.ndarray) -> np.ndarray:
@@ -87,8 +95,8 @@ class ConfidenceMapPool:
         if self.backend == "thread":
             self._executor = ThreadPoolExecutor(self.workers, "confidence_map", _start_worker, initargs)
         else:
-            self._executor = ProcessPoolExecutor(self.workers, multiprocessing.get_context("spawn"), _start_worker,
-                                                 initargs)
+            self._executor = ProcessPoolExecutor(self.workers, multiprocessing.get_context("spawn"),
+                                                 _start_process_worker, initargs)
 
     def submit(self, image: np.ndarray) -> Future:
         """Queue one frame; ValueError now (not in the Future) if it cannot give a map."""

@@ -1,0 +1,128 @@
+"""Message <-> numpy conversions shared by the nodes: images, labelled arrays, stamps, poses, wrenches.
+
+Images: ``mono8`` / ``8UC1`` <-> uint8 (H, W) and ``32FC1`` <-> float32 (H, W), rows first (for
+ultrasound: row 0 at the probe face). A bad message raises ValueError saying what is wrong, so
+a node can drop it with a logged error.
+"""
+from __future__ import annotations
+
+import array
+from collections.abc import Sequence
+
+import numpy as np
+from geometry_msgs.msg import Pose as PoseMsg
+from geometry_msgs.msg import Wrench
+from sensor_msgs.msg import Image
+from std_msgs.msg import Float32MultiArray, Header, MultiArrayDimension, MultiArrayLayout
+
+from us_common.geometry import Pose
+
+IMAGE_ENCODINGS = ("mono8", "8UC1", "32FC1")
+
+
+def image_from_msg(msg: Image, encodings: Sequence[str] = IMAGE_ENCODINGS) -> np.ndarray:
+    """(H, W) array of an Image: uint8 for mono8 / 8UC1, float32 (native byte order) for 32FC1.
+
+    Args:
+        msg: the image; rows may be padded (``step`` > width x pixel size).
+        encodings: the encodings the caller accepts (a subset of `IMAGE_ENCODINGS`).
+
+    Raises:
+        ValueError: an encoding outside ``encodings``, an empty image, a ``step`` or data size
+            that does not fit, or NaN / inf in a 32FC1 image.
+    """
+    if msg.encoding not in encodings:
+        raise ValueError(f"encoding '{msg.encoding}' not supported (expected {', '.join(encodings)})")
+    if msg.encoding == "32FC1":
+        dtype, size = np.dtype(">f4" if msg.is_bigendian else "<f4"), 4
+    else:
+        dtype, size = np.dtype(np.uint8), 1
+    if msg.height == 0 or msg.width == 0:
+        raise ValueError(f"empty image ({msg.width} x {msg.height})")
+    if msg.step < msg.width * size or msg.step % size:
+        raise ValueError(f"step {msg.step} does not fit width {msg.width} for {msg.encoding}")
+    if len(msg.data) != msg.step * msg.height:
+        raise ValueError(f"data holds {len(msg.data)} bytes, expected step x height = {msg.step} x {msg.height}")
+    rows = np.frombuffer(msg.data, dtype=dtype).reshape(msg.height, msg.step // size)
+    image = rows[:, : msg.width]
+    if size == 4 and not np.all(np.isfinite(image)):
+        raise ValueError("32FC1 image contains NaN or infinite values")
+    return image.astype(dtype.newbyteorder("="), copy=False)
+
+
+def fill_image(msg: Image, image: np.ndarray) -> Image:
+    """Write a (H, W) array into ``msg``: uint8 / bool as mono8 (bool as 0 / 255), floats as 32FC1.
+
+    Raises:
+        ValueError: not a 2-D uint8, bool or floating-point array.
+    """
+    arr = np.asarray(image)
+    if arr.ndim != 2:
+        raise ValueError(f"an image message needs a 2-D array, got shape {arr.shape}")
+    if arr.dtype == bool:
+        arr = arr.astype(np.uint8) * 255
+    if arr.dtype == np.uint8:
+        msg.encoding, pixel = "mono8", arr
+    elif np.issubdtype(arr.dtype, np.floating):
+        msg.encoding, pixel = "32FC1", arr.astype("<f4", copy=False)
+    else:
+        raise ValueError(f"an image message needs uint8, bool or float pixels, got {arr.dtype}")
+    msg.height, msg.width = arr.shape
+    msg.is_bigendian = 0
+    msg.step = pixel.itemsize * arr.shape[1]
+    msg.data = array.array("B", np.ascontiguousarray(pixel).tobytes())
+    return msg
+
+
+def image_msg(image: np.ndarray, header: Header | None = None) -> Image:
+    """A new Image of a (H, W) array (see `fill_image`) with ``header``."""
+    return fill_image(Image(header=header if header is not None else Header()), image)
+
+
+def labelled_array(labels: Sequence[str], values: Sequence[float]) -> Float32MultiArray:
+    """Float32MultiArray of ``values`` with one dimension labelled ``"a,b,c"`` (the values' names).
+
+    Raises:
+        ValueError: ``labels`` and ``values`` differ in length.
+    """
+    if len(labels) != len(values):
+        raise ValueError(f"{len(labels)} labels for {len(values)} values")
+    dim = MultiArrayDimension(label=",".join(labels), size=len(labels), stride=len(labels))
+    return Float32MultiArray(layout=MultiArrayLayout(dim=[dim], data_offset=0), data=[float(v) for v in values])
+
+
+def set_stamp(header: Header, ns: int) -> None:
+    """Set a header's stamp to ``ns`` nanoseconds."""
+    header.stamp.sec, header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def stamp_key(header: Header) -> tuple[int, int]:
+    """(sec, nanosec) of a header's stamp: sortable, exact."""
+    return header.stamp.sec, header.stamp.nanosec
+
+
+def fill_pose(msg: PoseMsg, pose: Pose) -> PoseMsg:
+    """Write a `Pose` into a geometry_msgs/Pose."""
+    msg.position.x, msg.position.y, msg.position.z = (float(v) for v in pose.position)
+    o = msg.orientation
+    o.x, o.y, o.z, o.w = (float(v) for v in pose.quaternion())
+    return msg
+
+
+def pose_from_msg(msg: PoseMsg) -> Pose:
+    """The `Pose` of a geometry_msgs/Pose (ValueError for non-finite values or a zero quaternion)."""
+    p, q = msg.position, msg.orientation
+    return Pose.from_quaternion((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
+
+
+def wrench_to_array(msg: Wrench) -> np.ndarray:
+    """[Fx, Fy, Fz, Mx, My, Mz] (6,) of a geometry_msgs/Wrench."""
+    f, t = msg.force, msg.torque
+    return np.array([f.x, f.y, f.z, t.x, t.y, t.z], dtype=float)
+
+
+def fill_wrench(msg: Wrench, values: Sequence[float]) -> Wrench:
+    """Write [Fx, Fy, Fz, Mx, My, Mz] into a geometry_msgs/Wrench."""
+    f, t = msg.force, msg.torque
+    f.x, f.y, f.z, t.x, t.y, t.z = (float(v) for v in values)
+    return msg

@@ -1,0 +1,114 @@
+"""The one node ``main``: init, spin, and a clean stop on SIGINT, SIGTERM or a context shutdown.
+
+rclpy's signal handlers turn SIGINT and SIGTERM into a shutdown of the context (they do not raise
+in Python). A callback or a node thread that is running at that moment may then hit rclpy calls
+on a dead context: ``RCLError`` ("publisher's context is invalid"), ``InvalidHandle``,
+``ExternalShutdownException``. `quiet_shutdown` swallows exactly those, and only once the
+context is down; while it is up they stay errors. So a stop logs nothing alarming and exits 0,
+and a callback that fails in a running node is logged (throttled) without stopping the node.
+
+Exit codes of `run_node`: 0 after a stop, 2 when the node refuses to start (an invalid
+parameter, a missing file: the message goes to stderr).
+"""
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import rclpy
+from rclpy.context import Context
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+
+#: what rclpy raises when it is used after its context shut down
+SHUTDOWN_ERRORS: tuple[type[BaseException], ...] = (ExternalShutdownException, _rclpy.RCLError, InvalidHandle)
+SPIN_TIMEOUT_S = 0.1
+ERROR_THROTTLE_S = 1.0
+EXIT_STOPPED = 0
+EXIT_REFUSED = 2
+
+
+@contextmanager
+def quiet_shutdown(context: Context) -> Iterator[None]:
+    """Swallow `SHUTDOWN_ERRORS` (and KeyboardInterrupt) raised inside once ``context`` is down.
+
+    For code on a node's own threads (a stepping loop, a worker publishing results): wrap the rclpy
+    calls; while the context is up the errors propagate as usual.
+    """
+    try:
+        yield
+    except (*SHUTDOWN_ERRORS, KeyboardInterrupt):
+        if context.ok():
+            raise
+
+
+def run_node(make_node: Callable[..., Node], args: list[str] | None = None, *,
+             context: Context | None = None, name: str | None = None) -> int:
+    """Run one node until its context shuts down; returns the exit code.
+
+    Args:
+        make_node: builds the node; called with ``context=``. It may raise ValueError (e.g.
+            ParameterError) or OSError to refuse to start.
+        args: command-line arguments (``--ros-args ...``); None: ``sys.argv``.
+        context: the context to init and spin on; None: rclpy's default context.
+        name: the executable's name for messages; None: from ``sys.argv[0]``.
+
+    The node's ``destroy_node`` is called on the way out (nodes with threads stop them there).
+    A callback that raises while the context is up is logged and the node keeps spinning.
+    """
+    label = name or Path(sys.argv[0]).name
+    context = context if context is not None else rclpy.get_default_context()
+    rclpy.init(args=args, context=context)
+    try:
+        node = make_node(context=context)
+    except (ValueError, OSError) as exc:
+        if not context.ok():  # stopped while starting
+            return EXIT_STOPPED
+        print(f"{label}: refusing to start: {exc}", file=sys.stderr)
+        context.try_shutdown()
+        return EXIT_REFUSED
+    except (*SHUTDOWN_ERRORS, KeyboardInterrupt):
+        if context.ok():
+            raise
+        return EXIT_STOPPED
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        _spin(node, executor, context)
+    finally:
+        _destroy(node)
+        executor.shutdown(timeout_sec=1.0)
+        context.try_shutdown()
+    return EXIT_STOPPED
+
+
+def _spin(node: Node, executor: SingleThreadedExecutor, context: Context) -> None:
+    while context.ok():
+        try:
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        except KeyboardInterrupt:
+            return
+        except Exception as exc:  # noqa: BLE001 - a failing callback must not stop the node
+            if not context.ok():
+                return
+            node.get_logger().error(f"callback failed: {exc!r}", throttle_duration_sec=ERROR_THROTTLE_S)
+
+
+def _destroy(node: Node) -> None:
+    with quiet_shutdown(node.context):
+        node.destroy_node()  # the node's own threads stop here
+
+
+def node_main(make_node: Callable[..., Node], name: str) -> Callable[[list[str] | None], int]:
+    """A ``main(args=None) -> exit code`` for ``make_node``, for the package's console script."""
+
+    def main(args: list[str] | None = None) -> int:
+        return run_node(make_node, args, name=name)
+
+    main.__doc__ = f"Entry point of the ``{name}`` executable: run the node until it is stopped."
+    return main
+

@@ -1,0 +1,210 @@
+"""The simulation runtime (ROS-free): stepping loop, input timeouts, real-time pacing, the sim clock.
+
+`SimRunner` drives a `SimWorld`: each `step` applies the latest joint velocity command (zero once
+it is older than ``command_timeout_s`` of sim time), releases the hand wrench once it is older
+than ``hand_wrench_timeout_s``, advances the physics one step and returns what is due for
+publishing (the state every ``steps_per_state`` steps, an image every ``image_period_ns``).
+`run` repeats that, paced to ``real_time_factor`` x wall time (0: as fast as possible), until told
+to stop. The sim clock (`now_ns`) restarts with the world at each `reset` but never goes back: it
+continues one physics step after the end of the previous scenario. The sim node only converts
+messages and calls this; the inputs may come from other threads (one lock guards the world).
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from us_common.geometry import Pose
+
+from .scenario import Scenario
+from .ultrasound_renderer import RenderResult
+from .world import SimWorld
+
+_NEVER = -(1 << 62)  # the time of an input that never came (ns)
+LAGGING_S = 0.25  # this far behind real time (CPU starved), pacing restarts instead of catching up
+
+
+@dataclass(frozen=True)
+class StateSample:
+    """The rig at one instant of sim time (ns): joints (rad, rad/s, N m), F/T reading, probe pose."""
+
+    ns: int
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+    wrench: np.ndarray  # (6,) probe frame, see us_sim_bridge.ft_sensor
+    probe_pose: Pose  # the probe frame in world
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """What one step made due: a state sample, an image (with its sim time, ns), or neither."""
+
+    state: StateSample | None = None
+    image: RenderResult | None = None
+    image_ns: int = 0
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """Timing of the run (sim time unless said otherwise)."""
+
+    steps_per_state: int = 2
+    image_rate_hz: float = 30.0  # 0: no images
+    command_timeout_s: float = 0.1
+    hand_wrench_timeout_s: float = 0.1
+    real_time_factor: float = 1.0  # 0: as fast as possible
+
+    def __post_init__(self) -> None:
+        if self.steps_per_state < 1:
+            raise ValueError(f"steps_per_state must be >= 1, got {self.steps_per_state}")
+        if not (self.image_rate_hz >= 0 and self.command_timeout_s > 0 and self.hand_wrench_timeout_s > 0
+                and self.real_time_factor >= 0):
+            raise ValueError(f"invalid runner timing {self}")
+
+
+class SimRunner:
+    """Steps a world with the latest inputs and keeps its clock; see the module docstring.
+
+    Args:
+        world: the world to drive (not yet reset: nothing steps before the first `reset`).
+        config: timing.
+        clock: wall clock (s) for pacing.
+        sleep: how to wait (s) for pacing.
+    """
+
+    def __init__(self, world: SimWorld, config: RunnerConfig = RunnerConfig(),
+                 clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep) -> None:
+        self.world = world
+        self.config = config
+        self._clock, self._sleep = clock, sleep
+        self._lock = threading.Lock()
+        self._step_ns = 1e9 / world.config.physics_rate_hz
+        self._image_period_ns = round(1e9 / config.image_rate_hz) if config.image_rate_hz > 0 else 0
+        self._loaded = False
+        self._offset_ns = 0  # sim clock at the world's t = 0
+        self._command = np.zeros(7)
+        self._command_ns = _NEVER
+        self._hand_ns = _NEVER
+        self._hand_on = False
+        self._next_image_ns = 0
+        self._rtf = config.real_time_factor
+        self._pace_anchor: tuple[float, int] | None = None
+
+    @property
+    def loaded(self) -> bool:
+        """True once a scenario is loaded."""
+        return self._loaded
+
+    def now_ns(self) -> int:
+        """The sim clock (ns): what /clock publishes."""
+        return self._offset_ns + round(self.world.step_count * self._step_ns)
+
+    # ------------------------------------------------------------------ inputs
+    def set_command(self, joint_velocities) -> str | None:
+        """Take a joint velocity command (7, rad/s); returns why it was refused, or None.
+
+        A refused command (wrong length, NaN / inf) counts as a zero command: the arm holds still.
+        """
+        values = np.asarray(joint_velocities, dtype=float)
+        ok = values.shape == (7,) and bool(np.all(np.isfinite(values)))
+        with self._lock:
+            self._command = values if ok else np.zeros(7)
+            self._command_ns = self.now_ns()
+        return None if ok else f"need 7 finite joint velocities (rad/s), got {values.tolist()}; holding still"
+
+    def set_hand_wrench(self, force_world, torque_world) -> str | None:
+        """The hand's wrench on the probe (N, N m; world frame, about the probe origin), held until
+        ``hand_wrench_timeout_s`` passes without a new one; returns why it was refused, or None."""
+        values = np.concatenate([np.asarray(force_world, dtype=float), np.asarray(torque_world, dtype=float)])
+        if values.shape != (6,) or not np.all(np.isfinite(values)):
+            return f"need a finite force and torque, got {values.tolist()}"
+        with self._lock:
+            if self._loaded:
+                self.world.apply_hand_wrench(values[:3], values[3:])
+                self._hand_on = True
+            self._hand_ns = self.now_ns()
+        return None
+
+    def set_real_time_factor(self, factor: float) -> None:
+        """Pace at ``factor`` x real time from now on (0: as fast as possible)."""
+        if not factor >= 0:
+            raise ValueError(f"real_time_factor must be >= 0, got {factor}")
+        with self._lock:
+            self._rtf = float(factor)
+            self._pace_anchor = None
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, scenario: Scenario) -> StateSample:
+        """Load a scenario (the world at its start pose, inputs cleared); returns the first state.
+
+        The clock goes on from one step after the previous scenario's end.
+
+        Raises:
+            ValueError: the scenario is invalid or out of reach; the world stays as it was.
+        """
+        with self._lock:
+            end_ns = self.now_ns()
+            self.world.reset(scenario)
+            if self._loaded:
+                self._offset_ns = end_ns + round(self._step_ns)
+            self._loaded = True
+            self._command = np.zeros(7)
+            self._command_ns = _NEVER
+            self._hand_on = False
+            self._next_image_ns = self.now_ns()
+            self._pace_anchor = None
+            return self._state()
+
+    # ------------------------------------------------------------------ stepping
+    def _state(self) -> StateSample:
+        position, velocity, effort = self.world.joint_state()
+        return StateSample(self.now_ns(), position, velocity, effort, self.world.wrench_probe(),
+                           self.world.probe_pose_world())
+
+    def step(self) -> StepOutput:
+        """One physics step with the current inputs; returns what is due (nothing before a reset)."""
+        with self._lock:
+            if not self._loaded:
+                return StepOutput()
+            now = self.now_ns()
+            fresh = now - self._command_ns <= self.config.command_timeout_s * 1e9
+            if self._hand_on and now - self._hand_ns > self.config.hand_wrench_timeout_s * 1e9:
+                self.world.apply_hand_wrench(np.zeros(3), np.zeros(3))
+                self._hand_on = False
+            self.world.step(self._command if fresh else np.zeros(7))
+            now = self.now_ns()
+            state = self._state() if self.world.step_count % self.config.steps_per_state == 0 else None
+            if self._image_period_ns and now >= self._next_image_ns:
+                self._next_image_ns += self._image_period_ns
+                return StepOutput(state, self.world.render(), now)
+            return StepOutput(state)
+
+    def pace(self) -> None:
+        """Sleep so that sim time runs at ``real_time_factor`` x wall time (no catch-up bursts)."""
+        with self._lock:
+            rtf, now_ns, wall = self._rtf, self.now_ns(), self._clock()
+            if rtf <= 0:
+                return
+            if self._pace_anchor is None:
+                self._pace_anchor = (wall, now_ns)
+                return
+            wall0, sim0 = self._pace_anchor
+            ahead = wall0 + (now_ns - sim0) * 1e-9 / rtf - wall
+            if ahead < -LAGGING_S:
+                self._pace_anchor = (wall, now_ns)
+        if ahead > 0.001:
+            self._sleep(ahead)
+
+    def run(self, stopped: Callable[[], bool], publish: Callable[[StepOutput], None]) -> None:
+        """Step, hand each output to ``publish`` and pace, until ``stopped()`` (waits for a reset)."""
+        while not stopped():
+            if not self._loaded:
+                self._sleep(0.01)
+                continue
+            publish(self.step())
+            self.pace()
