@@ -28,7 +28,8 @@ from std_msgs.msg import Float32MultiArray, String
 rclpy.init()
 node = rclpy.create_node("talker")
 array = node.create_publisher(Float32MultiArray, "/demo/array", 10)
-latched = node.create_publisher(String, "/demo/latched", QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+latched = node.create_publisher(String, "/demo/latched",
+                                 QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
 latched.publish(String(data="hello"))
 node.create_timer(0.05, lambda: array.publish(Float32MultiArray(data=[0.5] * 1000)))
 try:
@@ -84,7 +85,8 @@ def test_a_launched_graph_is_joined_from_a_second_process(talker_graph, tmp_path
 
         echo = _usscan(sys.executable, "-m", "usscan", "echo", "/demo/array", "-n", "2", "--graph", "jointest", env=env)
         assert echo.returncode == 0, echo.stderr
-        assert echo.stdout.splitlines() == ["layout.dim=[] layout.data_offset=0 data=[0.5, 0.5, 0.5, 0.5, ... (1000 values)]"] * 2
+        line = "layout.dim=[] layout.data_offset=0 data=[0.5, 0.5, 0.5, 0.5, ... (1000 values)]"
+        assert echo.stdout.splitlines() == [line] * 2
         latched = _usscan(ISOLATED, "--join", sys.executable, "-m", "usscan", "echo", "demo/latched", "--once", env=env)
         assert latched.stdout == "data='hello'\n", latched.stderr
 

@@ -36,14 +36,15 @@ def _host_like(script: str) -> list[str]:
 
 
 def test_a_private_namespace_is_not_nested():
-    outside, isolated, inner = _host_like(
-        f'readlink /proc/self/ns/net; {ISOLATED} sh -c "readlink /proc/self/ns/net; {ISOLATED} readlink /proc/self/ns/net"')
+    show = "readlink /proc/self/ns/net"
+    outside, isolated, inner = _host_like(f'{show}; {ISOLATED} sh -c "{show}; {ISOLATED} {show}"')
     assert isolated != outside  # a namespace with more than loopback is left
     assert inner == isolated    # from inside a private one, scripts/isolated runs the command in place
 
 
 def test_new_always_makes_a_fresh_namespace():
-    isolated, fresh = _host_like(f'{ISOLATED} sh -c "readlink /proc/self/ns/net; {ISOLATED} --new readlink /proc/self/ns/net"')
+    show = "readlink /proc/self/ns/net"
+    isolated, fresh = _host_like(f'{ISOLATED} sh -c "{show}; {ISOLATED} --new {show}"')
     assert fresh != isolated
 
 

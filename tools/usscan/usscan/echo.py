@@ -7,6 +7,8 @@ that matches the publishers (latched topics deliver their last message), then pr
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 
 from .message_line import SHOWN_ITEMS, message_line
@@ -19,7 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                         "else the only running graph)")
     count = parser.add_mutually_exclusive_group()
     count.add_argument("--once", action="store_true", help="print one message and exit")
-    count.add_argument("-n", dest="count", type=int, default=0, help="exit after N messages (default: run until Ctrl-C)")
+    count.add_argument("-n", dest="count", type=int, default=0,
+                       help="exit after N messages (default: run until Ctrl-C)")
     parser.add_argument("--wait", type=float, default=10.0, help="seconds to wait for a publisher (default 10)")
     parser.add_argument("--items", type=int, default=SHOWN_ITEMS,
                         help=f"array items printed before '... (N values)' (default {SHOWN_ITEMS})")
@@ -49,6 +52,9 @@ def run(args: argparse.Namespace) -> int:
             printed += 1
 
         node.create_subscription(message_class(types[0]), topic, show, matching_qos(infos))
-        while count == 0 or printed < count:
-            executor.spin_once(timeout_sec=0.1)
+        try:
+            while count == 0 or printed < count:
+                executor.spin_once(timeout_sec=0.1)
+        except BrokenPipeError:  # the reader went away (e.g. `| head`): stop quietly
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0

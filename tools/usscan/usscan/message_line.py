@@ -62,6 +62,7 @@ def message_line(msg: Any, shown: int = SHOWN_ITEMS) -> str:
 
     Raises:
         TypeError: ``msg`` is not a ROS message.
+        ValueError: ``shown`` < 1.
     """
     if not _is_message(msg):
         raise TypeError(f"not a ROS message: {type(msg).__name__}")
