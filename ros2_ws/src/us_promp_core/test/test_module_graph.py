@@ -40,3 +40,22 @@ def test_layers():
         if name not in models | {"loading"}:
             assert not deps & models, f"{name} imports a model class"
     assert graph["interval_promp"] & models == {"interaction_promp"}
+
+
+def test_interval_uses_only_methods_of_ipromp():
+    """IntervalIProMP reaches no IProMP data member: every underscored name it uses on another
+    object (its upper / lower IProMP, or a model it builds) is a method of IProMP's protected API."""
+    from us_promp_core import IProMP
+
+    tree = ast.parse((PACKAGE / "interval_promp.py").read_text())
+    used = {
+        node.attr
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Attribute)
+        and node.attr.startswith("_")
+        and not node.attr.startswith("__")
+        and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls", "model"))
+    }
+    assert used, "the check found nothing to check"
+    data = {name for name in used if not callable(getattr(IProMP, name, None))}
+    assert not data, f"IntervalIProMP uses IProMP internals {sorted(data)}"
