@@ -55,8 +55,8 @@ def run(args: argparse.Namespace) -> int:
         give_up = time.monotonic() + args.wait
         while not any(publishers(node, n) or subscribers(node, n) for n in type_names(node)):
             if time.monotonic() > give_up:
-                print(f"no topics within {args.wait:g} s (is a graph running in this network namespace?)",
-                      file=sys.stderr)
+                print(f"no topics within {args.wait:g} s: no graph runs in this network namespace "
+                      "(--graph NAME joins a running one)", file=sys.stderr)
                 return 1
             spin_for(executor, 0.1)
         deadline = time.monotonic() + args.listen
