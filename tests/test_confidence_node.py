@@ -11,26 +11,29 @@ checked directly, without DDS.
 from __future__ import annotations
 
 import os
-import time
-from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
-from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from std_msgs.msg import Float32MultiArray  # noqa: E402
+from us_common.parameters import parameter_file_mismatches, read_parameter_file  # noqa: E402
+from us_common.ros import qos  # noqa: E402
+from us_common.ros.conversions import image_from_msg, image_msg  # noqa: E402
+from us_common.ros.testing import WAIT_S, TopicProbe, wait_for  # noqa: E402
 from usscan.orchestrator import Graph, NodeSpec  # noqa: E402
 
 from us_perception import confidence_map, confidence_moment  # noqa: E402
-from us_perception.confidence_node import MapperSettings, close_mapper, confidence_msg, image_from_msg  # noqa: E402
+from us_perception.confidence.stream import SPECS, MapperSettings, close_mapper  # noqa: E402
 from us_perception.synthetic_bmode import StreamSpec, bmode_stream  # noqa: E402
 
-WAIT_S = 60.0  # generous upper bound for discovery and the first frame on a loaded machine
+
+CONFIG = Path(__file__).resolve().parents[1] / "ros2_ws" / "src" / "us_perception" / "config" / "confidence.yaml"
 
 
-def image_msg(image: np.ndarray, sec: int, encoding: str = "mono8", step: int | None = None) -> Image:
+def frame_msg(image: np.ndarray, sec: int, encoding: str = "mono8", step: int | None = None) -> Image:
     """An Image message of a 2-D array (bytes as they are), stamped (sec, 123), frame 'probe'."""
     width = image.shape[1] if image.ndim == 2 else 0
     msg = Image(height=image.shape[0], width=width, encoding=encoding, is_bigendian=0,
@@ -42,51 +45,40 @@ def image_msg(image: np.ndarray, sec: int, encoding: str = "mono8", step: int | 
     return msg
 
 
-class TopicProbe:
-    """Test-side node on its own context: publishes /us/image, records the confidence node's output."""
+class ConfidenceProbe(TopicProbe):
+    """Publishes /us/image, records the confidence node's output (maps by stamp second)."""
 
     def __init__(self) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("confidence_test_probe", context=self.context)
-        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.pub = self.node.create_publisher(Image, "/us/image", qos_profile_sensor_data)
-        self.maps: dict[int, Image] = {}
-        self.moments: list[Float32MultiArray] = []
-        self.node.create_subscription(Image, "/us/confidence", lambda m: self.maps.__setitem__(m.header.stamp.sec, m),
-                                      qos_profile_sensor_data)
-        self.node.create_subscription(Float32MultiArray, "/us/confidence_moment", self.moments.append, 10)
+        super().__init__("confidence_test_probe")
+        self.pub = self.publisher(Image, "/us/image", qos.SENSOR)
+        self.record(Image, "/us/confidence", qos.SENSOR, key="maps")
+        self.record(Float32MultiArray, "/us/confidence_moment", qos.RELIABLE, key="moments")
 
-    def spin_until(self, condition: Callable[[], bool], what: str) -> None:
-        deadline = time.monotonic() + WAIT_S
-        while not condition():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"gave up waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.05)
+    @property
+    def maps(self) -> dict[int, Image]:
+        return {m.header.stamp.sec: m for m in self.messages("maps")}
+
+    @property
+    def moments(self) -> list[Float32MultiArray]:
+        return self.messages("moments")
 
     def send_until_answered(self, msg: Image) -> Image:
         """Publish (best effort) until the map with this stamp comes back; return it."""
         sec = msg.header.stamp.sec
-        deadline = time.monotonic() + WAIT_S
-        while sec not in self.maps:
-            if time.monotonic() > deadline:
-                raise AssertionError(f"no /us/confidence for the frame stamped {sec}")
+
+        def answered() -> Image | None:
             self.pub.publish(msg)
-            end = time.monotonic() + 1.0
-            while sec not in self.maps and time.monotonic() < end:
-                self.executor.spin_once(timeout_sec=0.05)
-        return self.maps[sec]
+            try:  # give this copy a second before sending another
+                return self.wait_for(lambda: self.maps.get(sec), f"the map stamped {sec}", timeout_s=1.0)
+            except AssertionError:
+                return None
+
+        return wait_for(answered, f"/us/confidence for the frame stamped {sec}", WAIT_S)
 
     def send_a_few_times(self, msg: Image) -> None:
         for _ in range(3):
             self.pub.publish(msg)
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
+            self.spin_once(0.05)
 
 
 def map_of(msg: Image) -> np.ndarray:
@@ -100,28 +92,32 @@ def frames() -> list[np.ndarray]:
 
 def test_image_conversion_accepts_mono8_and_32fc1_and_rejects_bad_frames(frames: list[np.ndarray]) -> None:
     frame = frames[0]
-    assert np.array_equal(image_from_msg(image_msg(frame, 1)), frame)
+    assert np.array_equal(image_from_msg(frame_msg(frame, 1)), frame)
     padded = np.zeros((frame.shape[0], frame.shape[1] + 3), np.uint8)
     padded[:, : frame.shape[1]] = frame
-    msg = image_msg(padded, 1)
+    msg = frame_msg(padded, 1)
     msg.width = frame.shape[1]
     assert np.array_equal(image_from_msg(msg), frame)  # row padding (step > width) is allowed
     floats = frame.astype(np.float32) / 255.0
-    assert np.array_equal(image_from_msg(image_msg(floats, 1, encoding="32FC1")), floats)
-    big = image_msg(floats.astype(">f4"), 1, encoding="32FC1")
+    assert np.array_equal(image_from_msg(frame_msg(floats, 1, encoding="32FC1")), floats)
+    big = frame_msg(floats.astype(">f4"), 1, encoding="32FC1")
     big.is_bigendian = 1
     assert np.array_equal(image_from_msg(big), floats)
     nan = floats.copy()
     nan[5, 5] = np.nan
-    bad = [image_msg(frame, 1, encoding="rgb8"), image_msg(frame, 1, step=10), image_msg(np.zeros((0, 0), np.uint8), 1),
-           image_msg(nan, 1, encoding="32FC1"), image_msg(frame[:, :-1].copy(), 1, step=frame.shape[1])]
+    bad = [frame_msg(frame, 1, encoding="rgb8"), frame_msg(frame, 1, step=10), frame_msg(np.zeros((0, 0), np.uint8), 1),
+           frame_msg(nan, 1, encoding="32FC1"), frame_msg(frame[:, :-1].copy(), 1, step=frame.shape[1])]
     for msg in bad:
         with pytest.raises(ValueError):
             image_from_msg(msg)
     conf = np.linspace(0, 1, 12).reshape(3, 4)
-    out = confidence_msg(conf, image_msg(frame, 7).header)
+    out = image_msg(conf, frame_msg(frame, 7).header)
     assert (out.encoding, out.step, out.header.stamp.sec) == ("32FC1", 16, 7)
     assert np.allclose(image_from_msg(out), conf, atol=1e-7)
+
+
+def test_config_matches_the_specs() -> None:
+    assert parameter_file_mismatches(read_parameter_file(CONFIG), SPECS) == []
 
 
 def test_settings_build_the_requested_mode_and_reject_bad_ones(frames: list[np.ndarray]) -> None:
@@ -149,15 +145,15 @@ def test_node_answers_and_survives_bad_frames(tmp_path, frames: list[np.ndarray]
     monkeypatch.setenv("ROS_DOMAIN_ID", str(20 + os.getpid() % 80))  # private to this test process
     spec = NodeSpec("us_perception", "confidence_node", params_files=["config/confidence.yaml"])
     with Graph([spec], tmp_path) as graph:
-        probe = TopicProbe()
+        probe = ConfidenceProbe()
         try:
-            probe.spin_until(lambda: probe.pub.get_subscription_count() > 0, "the node's /us/image subscription")
-            answer = probe.send_until_answered(image_msg(frames[0], sec=11))
+            probe.wait_for(lambda: probe.pub.get_subscription_count() > 0, "the node's /us/image subscription")
+            answer = probe.send_until_answered(frame_msg(frames[0], sec=11))
             assert (answer.height, answer.width, answer.encoding, answer.step) == (96, 80, "32FC1", 320)
             assert answer.header.frame_id == "probe" and answer.header.stamp.nanosec == 123
             expected = confidence_map(frames[0])
             assert np.abs(map_of(answer) - expected).max() <= 1e-6
-            probe.spin_until(lambda: len(probe.moments) > 0, "a confidence moment")
+            probe.wait_for(lambda: len(probe.moments) > 0, "a confidence moment")
             moment = probe.moments[-1]
             assert [d.label for d in moment.layout.dim] == ["moment,moment_normalised,mean_confidence"]
             assert moment.layout.dim[0].size == 3
@@ -166,15 +162,15 @@ def test_node_answers_and_survives_bad_frames(tmp_path, frames: list[np.ndarray]
             rgb = np.zeros((96, 240), np.uint8)
             nan = frames[1].astype(np.float32)
             nan[40, 40] = np.nan
-            bad = [image_msg(rgb, sec=20, encoding="rgb8"), image_msg(frames[1], sec=21, step=50),
-                   image_msg(np.zeros((0, 0), np.uint8), sec=22), image_msg(frames[1][:2], sec=23),
-                   image_msg(nan, sec=24, encoding="32FC1")]
+            bad = [frame_msg(rgb, sec=20, encoding="rgb8"), frame_msg(frames[1], sec=21, step=50),
+                   frame_msg(np.zeros((0, 0), np.uint8), sec=22), frame_msg(frames[1][:2], sec=23),
+                   frame_msg(nan, sec=24, encoding="32FC1")]
             for msg in bad:
                 probe.send_a_few_times(msg)
             floats = frames[2].astype(np.float32) / 255.0
-            answer = probe.send_until_answered(image_msg(floats, sec=31, encoding="32FC1"))
+            answer = probe.send_until_answered(frame_msg(floats, sec=31, encoding="32FC1"))
             assert np.abs(map_of(answer) - confidence_map(floats)).max() <= 1e-6
-            probe.send_until_answered(image_msg(frames[1], sec=32))
+            probe.send_until_answered(frame_msg(frames[1], sec=32))
             graph.check()  # still alive
             assert not {20, 21, 22, 23, 24} & set(probe.maps)
             assert all(np.all(np.isfinite(m.data)) for m in probe.moments)
@@ -191,17 +187,16 @@ def test_node_with_two_worker_processes_publishes_exact_maps_in_stamp_order(tmp_
     spec = NodeSpec("us_perception", "confidence_node", params_files=["config/confidence.yaml"],
                     parameters={"workers": 2})
     with Graph([spec], tmp_path) as graph:
-        probe = TopicProbe()
+        probe = ConfidenceProbe()
         order: list[int] = []
-        probe.node.create_subscription(Image, "/us/confidence", lambda m: order.append(m.header.stamp.sec),
-                                       qos_profile_sensor_data)
+        probe.node.create_subscription(Image, "/us/confidence", lambda m: order.append(m.header.stamp.sec), qos.SENSOR)
         try:
-            probe.spin_until(lambda: probe.pub.get_subscription_count() > 0, "the node's /us/image subscription")
-            probe.send_until_answered(image_msg(stream[0], sec=100))  # the workers are up
+            probe.wait_for(lambda: probe.pub.get_subscription_count() > 0, "the node's /us/image subscription")
+            probe.send_until_answered(frame_msg(stream[0], sec=100))  # the workers are up
             for k, frame in enumerate(stream[1:], start=101):  # a burst: frames overlap in the two workers
-                probe.pub.publish(image_msg(frame, sec=k))
-                probe.executor.spin_once(timeout_sec=0.01)
-            probe.spin_until(lambda: 100 + len(stream) - 1 in probe.maps, "the map of the last frame of the burst")
+                probe.pub.publish(frame_msg(frame, sec=k))
+                probe.spin_once(0.01)
+            probe.wait_for(lambda: 100 + len(stream) - 1 in probe.maps, "the map of the last frame of the burst")
             graph.check()
         finally:
             probe.close()

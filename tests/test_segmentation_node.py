@@ -8,25 +8,28 @@ error and the node still answers the next good frame.
 """
 from __future__ import annotations
 
-import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 from geometry_msgs.msg import PointStamped  # noqa: E402
-from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from std_msgs.msg import Float32MultiArray  # noqa: E402
+from us_common.parameters import parameter_file_mismatches, read_parameter_file  # noqa: E402
+from us_common.ros import qos  # noqa: E402
+from us_common.ros.testing import WAIT_S, TopicProbe, wait_for  # noqa: E402
 from us_sim_bridge.image_plane import ImagePlane  # noqa: E402
 from us_sim_bridge.scenario import generate_scenarios  # noqa: E402
 from us_sim_bridge.ultrasound_renderer import render  # noqa: E402
 from usscan.orchestrator import Graph, NodeSpec  # noqa: E402
 
 from us_perception.features import mask_features  # noqa: E402
+from us_perception.segmentation_node import SPECS  # noqa: E402
 
 pytestmark = pytest.mark.ros
-WAIT_S = 60.0  # generous upper bound for discovery / first inference on a loaded machine
+CONFIG = Path(__file__).resolve().parents[1] / "ros2_ws" / "src" / "us_perception" / "config" / "segmentation.yaml"
 
 
 def _image_msg(image: np.ndarray, sec: int, encoding: str = "mono8", step: int | None = None) -> Image:
@@ -39,49 +42,40 @@ def _image_msg(image: np.ndarray, sec: int, encoding: str = "mono8", step: int |
     return msg
 
 
-class _Probe:
-    """Test-side node: publishes images, records everything the segmentation node sends."""
+class SegmentationProbe(TopicProbe):
+    """Publishes images, records everything the segmentation node sends (masks and seroma by stamp second)."""
 
     def __init__(self) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("segmentation_test_probe", context=self.context)
-        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.pub = self.node.create_publisher(Image, "/us/image", qos_profile_sensor_data)
-        self.masks: dict[int, Image] = {}
-        self.features: dict[int, Float32MultiArray] = {}
-        self.feature_order: list[Float32MultiArray] = []
-        self.seroma: dict[int, PointStamped] = {}
-        self.node.create_subscription(Image, "/us/mask", lambda m: self.masks.__setitem__(m.header.stamp.sec, m),
-                                      qos_profile_sensor_data)
-        self.node.create_subscription(Float32MultiArray, "/us/features", self.feature_order.append, 10)
-        self.node.create_subscription(PointStamped, "/us/seroma",
-                                      lambda m: self.seroma.__setitem__(m.header.stamp.sec, m), 10)
+        super().__init__("segmentation_test_probe")
+        self.pub = self.publisher(Image, "/us/image", qos.SENSOR)
+        self.record(Image, "/us/mask", qos.SENSOR, key="masks")
+        self.record(Float32MultiArray, "/us/features", qos.RELIABLE, key="features")
+        self.record(PointStamped, "/us/seroma", qos.RELIABLE, key="seroma")
 
-    def spin_until(self, condition, what: str) -> None:
-        deadline = time.monotonic() + WAIT_S
-        while not condition():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"gave up waiting for {what}")
-            self.executor.spin_once(timeout_sec=0.05)
+    @property
+    def masks(self) -> dict[int, Image]:
+        return {m.header.stamp.sec: m for m in self.messages("masks")}
+
+    @property
+    def feature_order(self) -> list[Float32MultiArray]:
+        return self.messages("features")
+
+    @property
+    def seroma(self) -> dict[int, PointStamped]:
+        return {m.header.stamp.sec: m for m in self.messages("seroma")}
 
     def send_until_answered(self, msg: Image) -> None:
         """Publish (best effort) until the mask with this stamp comes back."""
         sec = msg.header.stamp.sec
-        deadline = time.monotonic() + WAIT_S
-        while sec not in self.masks:
-            if time.monotonic() > deadline:
-                raise AssertionError(f"no /us/mask for the frame stamped {sec}")
-            self.pub.publish(msg)
-            end = time.monotonic() + 0.5
-            while sec not in self.masks and time.monotonic() < end:
-                self.executor.spin_once(timeout_sec=0.05)
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
+        def answered() -> bool:
+            self.pub.publish(msg)
+            try:  # give this copy half a second before sending another
+                return self.wait_for(lambda: sec in self.masks, f"the mask stamped {sec}", timeout_s=0.5)
+            except AssertionError:
+                return False
+
+        wait_for(answered, f"/us/mask for the frame stamped {sec}", WAIT_S)
 
 
 @pytest.fixture(scope="module")
@@ -96,15 +90,19 @@ def frames():
     return image, mask
 
 
+def test_config_matches_the_specs():
+    assert parameter_file_mismatches(read_parameter_file(CONFIG), SPECS) == []
+
+
 def test_node_answers_and_survives_bad_frames(tmp_path, frames):
     image, truth = frames
     spec = NodeSpec("us_perception", "segmentation_node", params_files=["config/segmentation.yaml"])
     with Graph([spec], tmp_path) as graph:
-        probe = _Probe()
+        probe = SegmentationProbe()
         try:
-            probe.spin_until(lambda: probe.pub.get_subscription_count() > 0, "the node's /us/image subscription")
+            probe.wait_for(lambda: probe.pub.get_subscription_count() > 0, "the node's /us/image subscription")
             probe.send_until_answered(_image_msg(image, sec=11))
-            probe.spin_until(lambda: any(f.data[3] == 1.0 for f in probe.feature_order) and 11 in probe.seroma,
+            probe.wait_for(lambda: any(f.data[3] == 1.0 for f in probe.feature_order) and 11 in probe.seroma,
                              "features and seroma of frame 11")
             mask_msg = probe.masks[11]
             assert (mask_msg.height, mask_msg.width, mask_msg.encoding, mask_msg.step) == (256, 256, "mono8", 256)
@@ -137,12 +135,12 @@ def test_node_answers_and_survives_bad_frames(tmp_path, frames):
             for msg in (bad_encoding, bad_step, empty):
                 for _ in range(3):
                     probe.pub.publish(msg)
-                    probe.executor.spin_once(timeout_sec=0.05)
+                    probe.spin_once(0.05)
             # a seroma-free frame: features say not visible, no /us/seroma for it
             blank = np.full((256, 256), 90, np.uint8)
             probe.send_until_answered(_image_msg(blank, sec=30))
             probe.send_until_answered(_image_msg(image, sec=31))
-            probe.spin_until(lambda: 31 in probe.seroma, "the seroma of frame 31")
+            probe.wait_for(lambda: 31 in probe.seroma, "the seroma of frame 31")
             graph.check()  # still alive
             assert not {20, 21, 22} & set(probe.masks)
             assert 30 not in probe.seroma
