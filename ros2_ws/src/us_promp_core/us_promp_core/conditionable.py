@@ -24,6 +24,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from .blas_threads import one_blas_thread
 from .fitted_state import ConditioningState, DemoStatistics
 from .model_file import ModelFileContent, read_model_file, write_model_file
 from .phase_estimation import maximum_likelihood_duration
@@ -168,6 +169,7 @@ class ConditionableModel(abc.ABC):
         return phases_array(phases)
 
     # ------------------------------------------------------------------ fitting
+    @one_blas_thread
     def fit(
         self: Model,
         demos: Any,
@@ -209,6 +211,7 @@ class ConditionableModel(abc.ABC):
         return self._prior()
 
     # ------------------------------------------------------------------ conditioning
+    @one_blas_thread
     def condition(self: Model, phases: Any, values: Any, noise: Any) -> Model:
         """A new model conditioned on observations of the observed agent (this one is unchanged).
 
@@ -223,6 +226,7 @@ class ConditionableModel(abc.ABC):
         """
         return self._condition_checked(*self._checked_observations(phases, values, noise), None)
 
+    @one_blas_thread
     def condition_on_times(
         self: Model, times: Any, values: Any, noise: Any, duration: Any = None, duration_range: Any = None
     ) -> Model:
@@ -243,6 +247,7 @@ class ConditionableModel(abc.ABC):
         )
 
     # ------------------------------------------------------------------ likelihood, phase
+    @one_blas_thread
     def log_likelihood(self, phases: Any, values: Any, noise: Any = 0.0) -> float:
         """Log-likelihood of observations of the observed agent under the current model.
 
@@ -256,6 +261,7 @@ class ConditionableModel(abc.ABC):
         """
         return self._log_likelihood_checked(*self._checked_observations(phases, values, noise))
 
+    @one_blas_thread
     def estimate_duration(
         self, times: Any, values: Any, noise: Any = 0.0, duration_range: Any = None, n_grid: int = 41
     ) -> float:
@@ -304,6 +310,7 @@ class ConditionableModel(abc.ABC):
         """
         return self._mean_checked(self._checked_phases(phases))
 
+    @one_blas_thread
     def covariance_trajectory(self, phases: Any) -> np.ndarray:
         """Predicted covariance of all dimensions at each phase (IProMP: H_t^T Sigma_w H_t +
         Sigma_y; IntervalIProMP: the alpha-blend of its two models').

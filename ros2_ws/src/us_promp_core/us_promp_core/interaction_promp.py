@@ -17,6 +17,7 @@ import numpy as np
 
 from . import gaussian
 from .basis import GaussianBasis, default_width
+from .blas_threads import one_blas_thread
 from .conditionable import ConditionableModel, FitInput
 from .defaults import IPROMP_DEFAULTS
 from .fitted_state import ConditioningState, DemoStatistics, frozen, read_state, state_entries
@@ -108,6 +109,7 @@ class IProMP(ConditionableModel):
         return self._with_state(ConditioningState.prior(self._require_fitted()))
 
     # ------------------------------------------------------------------ conditioning
+    @one_blas_thread
     def condition(self, phases: Any, values: Any, noise: Any, sequential: bool = False) -> IProMP:
         """A new model conditioned on observations of the observed agent (eqs. 18-21).
 
@@ -125,6 +127,7 @@ class IProMP(ConditionableModel):
         checked = self._checked_observations(phases, values, noise)
         return self._condition_checked(*checked, None, sequential)
 
+    @one_blas_thread
     def condition_on_times(
         self,
         times: Any,
