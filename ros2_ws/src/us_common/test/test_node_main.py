@@ -1,0 +1,85 @@
+"""run_node: a context shutdown while a callback runs ends it cleanly; failing callbacks are logged."""
+import threading
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from rclpy.node import Node  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from us_common.parameters import ParameterError  # noqa: E402
+from us_common.ros.node_main import EXIT_REFUSED, EXIT_STOPPED, run_node  # noqa: E402
+
+pytestmark = pytest.mark.ros
+WAIT_S = 30.0
+
+
+class BusyNode(Node):
+    """A timer callback that blocks until released, then publishes (after the shutdown: RCLError)."""
+
+    def __init__(self, started: threading.Event, release: threading.Event, **kwargs) -> None:
+        super().__init__("busy_test_node", **kwargs)
+        self.started, self.release = started, release
+        self.published_late = False
+        self.pub = self.create_publisher(String, "/busy_test", 10)
+        self.create_timer(0.01, self._tick)
+
+    def _tick(self) -> None:
+        self.started.set()
+        assert self.release.wait(WAIT_S)
+        self.published_late = not self.context.ok()
+        self.pub.publish(String(data="late"))
+
+
+def test_a_context_shutdown_while_a_callback_runs_stops_cleanly(capfd):
+    context, started, release = rclpy.Context(), threading.Event(), threading.Event()
+    nodes = []
+
+    def make(context):
+        nodes.append(BusyNode(started, release, context=context))
+        return nodes[0]
+
+    def stop() -> None:
+        assert started.wait(WAIT_S)
+        context.shutdown()  # what rclpy's SIGINT / SIGTERM handler does
+        release.set()
+
+    stopper = threading.Thread(target=stop)
+    stopper.start()
+    assert run_node(make, [], context=context, name="busy") == EXIT_STOPPED
+    stopper.join()
+    assert nodes[0].published_late  # the callback did publish on the dead context
+    out = capfd.readouterr()
+    assert "Traceback" not in out.err + out.out and "Error" not in out.err + out.out
+
+
+class FailingNode(Node):
+    """The first tick raises; the second shuts the context down."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("failing_test_node", **kwargs)
+        self.ticks = 0
+        self.create_timer(0.01, self._tick)
+
+    def _tick(self) -> None:
+        self.ticks += 1
+        if self.ticks == 1:
+            raise ValueError("a broken callback")
+        self.context.shutdown()
+
+
+def test_a_failing_callback_is_logged_and_the_node_keeps_spinning(capfd):
+    context = rclpy.Context()
+    nodes = []
+    assert run_node(lambda context: nodes.append(FailingNode(context=context)) or nodes[0], [], context=context,
+                    name="failing") == EXIT_STOPPED
+    assert nodes[0].ticks == 2
+    assert "callback failed: ValueError('a broken callback')" in capfd.readouterr().err
+
+
+def test_a_node_that_refuses_to_start_exits_2(capfd):
+    def refuse(context):
+        raise ParameterError("gain", "must be positive")
+
+    assert run_node(refuse, [], context=rclpy.Context(), name="refusing") == EXIT_REFUSED
+    assert "refusing: refusing to start: parameter 'gain': must be positive" in capfd.readouterr().err
