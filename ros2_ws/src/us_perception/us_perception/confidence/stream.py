@@ -111,9 +111,10 @@ class MapperSettings:
 
 
 def close_mapper(compute: Mapper) -> None:
-    """Stop the workers of a pooled mapper (nothing to do for the others)."""
-    if isinstance(compute, ConfidenceMapPool):
-        compute.close()
+    """Stop the workers of a pooled mapper (nothing to do for mappers without ``close``)."""
+    close = getattr(compute, "close", None)
+    if close is not None:
+        close()
 
 
 class _InUse:
@@ -133,17 +134,19 @@ class ConfidenceStream:
         publish: called with (key, frame tag, map) for each map, in increasing key order, one at a
             time; ``key`` orders frames (e.g. the stamp), ``tag`` is handed back untouched.
         on_error: called with a message for each frame that could not be mapped.
+        build: makes the mapper of a `MapperSettings` (default `MapperSettings.build`).
 
     Raises:
         ValueError: invalid settings.
     """
 
     def __init__(self, settings: MapperSettings, publish: Callable[[Hashable, Any, np.ndarray], None],
-                 on_error: Callable[[str], None]) -> None:
-        self._publish, self._on_error = publish, on_error
+                 on_error: Callable[[str], None], build: Callable[[MapperSettings], Mapper] = MapperSettings.build
+                 ) -> None:
+        self._publish, self._on_error, self._build = publish, on_error, build
         self._lock = threading.Lock()  # the mailbox, the active mapper and the last key handed on
         self._publish_lock = threading.Lock()  # one publish at a time, in key order
-        self._active = _InUse(settings.build())
+        self._active = _InUse(build(settings))
         self.settings = settings
         self._mail: tuple[Any, Any, np.ndarray] | None = None
         self._wake = threading.Event()
@@ -167,7 +170,7 @@ class ConfidenceStream:
         Raises:
             ValueError: invalid settings; the current mapper stays.
         """
-        fresh = _InUse(settings.build())
+        fresh = _InUse(self._build(settings))
         with self._lock:
             old, self._active = self._active, fresh
             self.settings = settings
