@@ -54,7 +54,8 @@ class ParameterSpec:
         if (self.low is None) != (self.high is None):
             raise ValueError(f"spec '{self.name}': give both low and high, or neither")
         if self.kind not in KINDS:
-            raise ValueError(f"spec '{self.name}': default {self.default!r} is not one of {[k.__name__ for k in KINDS]}")
+            kinds = [k.__name__ for k in KINDS]
+            raise ValueError(f"spec '{self.name}': default {self.default!r} is not one of {kinds}")
         self.check(self.default)
 
     @property

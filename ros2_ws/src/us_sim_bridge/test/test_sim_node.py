@@ -2,13 +2,11 @@
 namespace of scripts/test), driven by a client node in this process.
 
 Every wait below is for a condition (a message, a movement), bounded only by a generous deadline
-so that a broken node fails the test instead of hanging it.
+(`us_common.ros.testing`) so that a broken node fails the test instead of hanging it.
 """
 import json
 import os
 import subprocess
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -19,16 +17,16 @@ from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped  # noqa: 
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 from sensor_msgs.msg import Image, JointState  # noqa: E402
 from std_msgs.msg import Float32MultiArray, Float64MultiArray, String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from us_sim_bridge.image_plane import ImagePlane  # noqa: E402
 from us_common.robot_description import DEFAULT_PROBE  # noqa: E402
+from us_common.ros import qos  # noqa: E402
+from us_common.ros.testing import TopicProbe  # noqa: E402
+from us_sim_bridge.image_plane import ImagePlane  # noqa: E402
 from us_sim_bridge.scenario import generate_scenarios, save_scenarios  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -37,65 +35,28 @@ PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 INSTALL = PACKAGE_ROOT.parents[1] / "install" / "us_sim_bridge"
 EXECUTABLE = INSTALL / "lib" / "us_sim_bridge" / "sim_node"
 CONFIG = INSTALL / "share" / "us_sim_bridge" / "config" / "sim.yaml"
-DEADLINE_S = 60.0
 
 
-class Client:
-    """Subscribes to everything the sim publishes; keeps the latest messages."""
+class Client(TopicProbe):
+    """Subscribes to everything the sim publishes (spinning on its own thread); keeps the latest messages."""
 
-    def __init__(self, context) -> None:
-        self.node = rclpy.create_node("sim_test_client", context=context)
-        self.lock = threading.Lock()
-        self.latest: dict = {}
-        self.joint_log: list[JointState] = []
-        n = self.node
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-        n.create_subscription(Clock, "/clock", self._keep("clock"), best_effort)
-        n.create_subscription(JointState, "/joint_states", self._on_joints, reliable)
-        n.create_subscription(WrenchStamped, "/ft/wrench", self._keep("wrench"), qos_profile_sensor_data)
-        n.create_subscription(PoseStamped, "/probe/pose", self._keep("pose"), reliable)
-        n.create_subscription(Image, "/us/image", self._keep("image"), qos_profile_sensor_data)
-        n.create_subscription(Image, "/sim/ground_truth/mask", self._keep("mask"), reliable)
-        n.create_subscription(PointStamped, "/sim/ground_truth/seroma", self._keep("seroma"), reliable)
-        n.create_subscription(Float32MultiArray, "/us/image_info", self._keep("info"), latched)
-        n.create_subscription(String, "/sim/scenario", self._keep("scenario"), latched)
-        self.command_pub = n.create_publisher(Float64MultiArray, "/velocity_controller/commands", reliable)
-        self.hand_pub = n.create_publisher(WrenchStamped, "/sim/hand_wrench", reliable)
-        self.reset = n.create_client(Trigger, "/sim/reset")
-        self.set_params = n.create_client(SetParameters, "/sim/set_parameters")
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(n)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
-
-    def _keep(self, key):
-        def store(msg):
-            with self.lock:
-                self.latest[key] = msg
-        return store
-
-    def _on_joints(self, msg: JointState) -> None:
-        with self.lock:
-            self.latest["joints"] = msg
-            self.joint_log.append(msg)
+    def __init__(self) -> None:
+        super().__init__("sim_test_client", background=True)
+        for msg_type, topic, key, profile in (
+                (Clock, "/clock", "clock", qos.CLOCK), (JointState, "/joint_states", "joints", qos.RELIABLE),
+                (WrenchStamped, "/ft/wrench", "wrench", qos.SENSOR), (PoseStamped, "/probe/pose", "pose", qos.RELIABLE),
+                (Image, "/us/image", "image", qos.SENSOR), (Image, "/sim/ground_truth/mask", "mask", qos.RELIABLE),
+                (PointStamped, "/sim/ground_truth/seroma", "seroma", qos.RELIABLE),
+                (Float32MultiArray, "/us/image_info", "info", qos.LATCHED),
+                (String, "/sim/scenario", "scenario", qos.LATCHED)):
+            self.record(msg_type, topic, profile, key=key, keep=False)
+        self.command_pub = self.publisher(Float64MultiArray, "/velocity_controller/commands", qos.RELIABLE)
+        self.hand_pub = self.publisher(WrenchStamped, "/sim/hand_wrench", qos.RELIABLE)
+        self.reset = self.node.create_client(Trigger, "/sim/reset")
+        self.set_params = self.node.create_client(SetParameters, "/sim/set_parameters")
 
     def get(self, key):
-        with self.lock:
-            return self.latest.get(key)
-
-    def wait_for(self, condition, what: str, each=None):
-        deadline = time.monotonic() + DEADLINE_S
-        while time.monotonic() < deadline:
-            if each is not None:
-                each()
-            value = condition()
-            if value:
-                return value
-            time.sleep(0.01)
-        raise AssertionError(f"timed out waiting for {what}")
+        return self.latest(key)
 
     def joints(self) -> np.ndarray:
         return np.array(self.get("joints").position)
@@ -107,16 +68,10 @@ class Client:
     def wait_sim(self, seconds: float, each=None) -> None:
         """Wait until the sim clock has advanced by ``seconds``."""
         start = self.stamp()
-        self.wait_for(lambda: self.stamp() >= start + seconds, f"{seconds} s of sim time", each)
+        self.wait_for(lambda: self.stamp() >= start + seconds, f"{seconds} s of sim time", each=each)
 
     def command(self, values) -> None:
         self.command_pub.publish(Float64MultiArray(data=[float(v) for v in values]))
-
-    def call(self, client, request):
-        assert client.wait_for_service(timeout_sec=DEADLINE_S)
-        future = client.call_async(request)
-        self.wait_for(future.done, "a service response")
-        return future.result()
 
     def set_parameter(self, name: str, value) -> None:
         if isinstance(value, str):
@@ -134,9 +89,7 @@ def sim(tmp_path_factory):
     log = log_path.open("w")
     proc = subprocess.Popen([str(EXECUTABLE), "--ros-args", "--params-file", str(CONFIG), "-p", "seed:=1"],
                             stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ))
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    client = Client(context)
+    client = Client()
     try:
         client.wait_for(lambda: client.get("joints") is not None, "the first /joint_states")
         yield client, proc, log_path
@@ -148,9 +101,7 @@ def sim(tmp_path_factory):
             proc.kill()
             proc.wait()
         log.close()
-        client.executor.shutdown(timeout_sec=2.0)
-        client.node.destroy_node()
-        context.try_shutdown()
+        client.close()
 
 
 def test_publishes_every_topic(sim):
