@@ -154,7 +154,16 @@ def read_bag(path: str | Path, *, min_messages: int = MIN_MESSAGES) -> Demonstra
     except SkippedBag:
         raise
     except Exception as exc:  # noqa: BLE001 - any failure of a third-party file is this bag's reason
-        raise SkippedBag(path, f"unreadable bag ({type(exc).__name__}: {exc})") from exc
+        raise SkippedBag(path, f"{_diagnosis(str(exc))} ({type(exc).__name__}: {exc})") from exc
+
+
+def _diagnosis(error: str) -> str:
+    """What a storage error means for the user."""
+    if "end magic" in error:
+        return "truncated bag (the MCAP file ends early: the recording was cut off)"
+    if "magic is invalid" in error:
+        return "corrupted bag (not an MCAP file)"
+    return "unreadable bag"
 
 
 def find_bags(root: str | Path) -> list[Path]:
