@@ -240,7 +240,7 @@ def _display_unit(name: str) -> tuple[float, str]:
 
 
 def _format_params(params: Mapping[str, Any]) -> str:
-    return ", ".join(f"{k} = {_jsonable(v)}" for k, v in params.items())
+    return ", ".join(f"{k} = {_jsonable(v)}" for k, v in params.items()) or "the class defaults"
 
 
 def _jsonable(value: Any) -> Any:
