@@ -246,6 +246,7 @@ class Clinician:
             self._since_pose = now
         if self.phase is Phase.PREPARING:
             self._prepare(now, probe, controller)
+            dt = 0.0  # guiding, if it begins now, begins at `now`
         if self.phase is Phase.GUIDING:
             return self._guide(now, dt, probe, controller, features_centred)
         return self._command(np.zeros(3), np.zeros(3), now)
