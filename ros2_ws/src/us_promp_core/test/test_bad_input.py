@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from us_promp_core import IntervalIProMP, IProMP
+from us_promp_core import IntervalIProMP, IProMP, gaussian
 
 CLASSES = [IProMP, IntervalIProMP]
 
@@ -158,7 +158,13 @@ def test_unfitted_model_refuses_everything(cls):
 
 
 def test_singular_innovation_is_a_clear_error():
+    """A rank-deficient weight covariance and zero noise make R + A Sigma A^T singular. A model
+    never builds that system (its own noise Sigma_y > 0 enters the update), so it conditions; the
+    Gaussian update itself names the problem."""
     demos = good_demos()
     model = IProMP(cov_reg=0.0).fit(demos, [0])  # 3 demos: rank-2 weight covariance
+    z = np.linspace(0, 1, 10)
+    assert np.all(np.isfinite(model.condition(z, np.zeros((10, 1)), 0.0).mean_trajectory(z)))
     with pytest.raises(ValueError, match="positive definite"):
-        model.condition(np.linspace(0, 1, 10), np.zeros((10, 1)), 0.0)
+        gaussian.condition(model.weight_mean, model.weight_cov, model.basis(z), slice(0, 1), np.zeros((10, 1)),
+                           np.zeros((1, 1)))

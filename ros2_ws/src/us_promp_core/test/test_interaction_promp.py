@@ -31,12 +31,19 @@ def test_fit_statistics_match_sample_mean_and_covariance(demos):
     assert model.weight_mean.shape == (40,) and model.weight_cov.shape == (40, 40)
 
 
-def test_cov_regularisation_is_relative_per_dimension_block(demos):
-    plain = IProMP(n_basis=10, cov_reg=0.0).fit(demos, [0, 1])
-    reg = IProMP(n_basis=10, cov_reg=1e-3).fit(demos, [0, 1])
-    added = np.diag(reg.weight_cov) - np.diag(plain.weight_cov)
-    block_scale = np.diag(plain.weight_cov).reshape(4, 10).mean(axis=1)
-    np.testing.assert_allclose(added, np.repeat(1e-3 * block_scale, 10), rtol=1e-9)
+@pytest.mark.parametrize("width", [0.05, 0.3])  # 0.5 and 3 centre spacings
+def test_cov_regularisation_is_relative_per_dimension_block(demos, width):
+    """The jitter of dimension d adds cov_reg times d's trajectory variance (the plain model's,
+    averaged over the 101-phase scale grid), whatever the basis width; only the diagonal changes."""
+    plain = IProMP(n_basis=10, width=width, cov_reg=0.0).fit(demos, [0, 1])
+    reg = IProMP(n_basis=10, width=width, cov_reg=1e-3).fit(demos, [0, 1])
+    added = (np.diag(reg.weight_cov) - np.diag(plain.weight_cov)).reshape(4, 10)
+    np.testing.assert_allclose(added, added[:, :1] * np.ones((1, 10)), rtol=1e-9)  # isotropic per block
+    z = np.linspace(0, 1, 101)
+    psi = plain.basis(z)
+    jitter_var = added[:, 0] * np.mean(np.sum(psi**2, axis=1))
+    trajectory_var = np.mean(plain.variance_trajectory(z) - plain.obs_noise_var, axis=0)
+    np.testing.assert_allclose(jitter_var, 1e-3 * trajectory_var, rtol=1e-9)
     np.testing.assert_array_equal(reg.weight_cov - np.diag(np.diag(reg.weight_cov)),
                                   plain.weight_cov - np.diag(np.diag(plain.weight_cov)))
 
@@ -53,7 +60,8 @@ def test_conditioning_equals_closed_form_joint_gaussian(demos, observed):
     mu, sigma = model.weight_mean, model.weight_cov
     h_obs = full_rows(model, z_obs, observed)
     h_tgt = full_rows(model, targets, all_dims)
-    c_oo = h_obs @ sigma @ h_obs.T + np.kron(np.eye(3), noise)
+    # an observation is H w + e_y + e: the model noise of the observed dims plus the given noise
+    c_oo = h_obs @ sigma @ h_obs.T + np.kron(np.eye(3), noise + np.diag(model.obs_noise_var[observed]))
     c_to = h_tgt @ sigma @ h_obs.T
     c_tt = h_tgt @ sigma @ h_tgt.T
     gain = np.linalg.solve(c_oo, c_to.T).T
@@ -85,8 +93,18 @@ def test_sequential_equals_batched(demos):
     np.testing.assert_array_equal(chained.observations[0], z)
 
 
-def test_tiny_noise_passes_through_observations(demos):
+def test_tiny_noise_passes_through_observations():
+    """Demos the basis represents exactly (model noise at its floor) and a tiny sensor noise: the
+    posterior passes through the observations."""
+    basis = IProMP(n_basis=12)
+    rng = np.random.default_rng(4)
+    shape = rng.normal(0.4, 0.3, (12, 4))
+    demos = []
+    for _ in range(12):
+        z = np.linspace(0, 1, int(rng.integers(80, 120)))
+        demos.append(basis.basis(z) @ (shape * rng.normal(1.0, 0.3) + rng.normal(0.0, 0.3, (12, 4))))
     model = IProMP(n_basis=12).fit(demos, [0, 1])
+    assert np.all(model.obs_noise_var < 1e-9)
     z = np.array([0.1, 0.45, 0.8])
     values = np.array([[0.9, 0.0], [0.2, 0.4], [1.4, 0.5]])  # far from the demos' mean
     post = model.condition(z, values, 1e-12)

@@ -96,7 +96,9 @@ def test_alpha_moves_towards_the_narrow_model_when_it_predicts_better(step_demos
 
 
 def test_alpha_moves_towards_the_upper_model_when_the_lower_is_biased(step_demos, step_test):
-    model = IntervalIProMP(gamma=20.0, lower_ridge=30.0).fit(step_demos, [0])  # lower shrunk to 0
+    # gamma 1: the wide upper model does not interpolate the step (its model noise enters the
+    # update), so its one-step errors are not ~0 and a larger gain swings alpha across [0, 1]
+    model = IntervalIProMP(gamma=1.0, lower_ridge=30.0).fit(step_demos, [0])  # lower shrunk to 0
     z = np.linspace(0, 1, 100)
     idx = np.arange(0, 100, 4)
     post = model.condition(z[idx], step_test[idx][:, :1], 1e-4)

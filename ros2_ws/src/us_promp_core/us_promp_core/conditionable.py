@@ -218,8 +218,9 @@ class ConditionableModel(abc.ABC):
         Args:
             phases: (k,) in [0, 1].
             values: (k, n_observed), columns in the order of observed_dims.
-            noise: observation noise variance (units^2): scalar, (n_observed,) or
-                (n_observed, n_observed), the same for every observation.
+            noise: sensor noise variance (units^2): scalar, (n_observed,) or
+                (n_observed, n_observed), the same for every observation; the update adds the
+                model noise Sigma_y of the observed dims (a trajectory is H^T w + e_y).
 
         Returns:
             The conditioned model.

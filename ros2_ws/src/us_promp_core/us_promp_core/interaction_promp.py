@@ -28,6 +28,8 @@ from .validation import positive_int, positive_scalar
 # Floor of the model noise Sigma_y, relative to each dimension's demonstration variance, so the
 # predictive covariance used by the likelihood stays positive definite when the basis fits exactly.
 OBS_NOISE_FLOOR = 1e-10
+# Phase grid on which the weight-covariance jitter is scaled to the demonstrations' trajectory variance.
+SCALE_PHASES = np.linspace(0.0, 1.0, 101)
 
 
 class IProMP(ConditionableModel):
@@ -44,8 +46,10 @@ class IProMP(ConditionableModel):
         width: basis standard deviation in phase units (default: IPROMP_DEFAULTS.width times the
             centre spacing 1 / (N - 1)).
         ridge: ridge factor lambda of the per-demo regression (>= 0).
-        cov_reg: weight-covariance regularisation: eps_d = cov_reg * (mean diagonal of the
-            dimension-d block of the sample covariance) is added to that block's diagonal (>= 0).
+        cov_reg: weight-covariance regularisation (>= 0): eps_d = cov_reg * s_d is added to the
+            diagonal of dimension d's block, s_d the isotropic weight variance whose trajectory
+            variance equals the demonstrations' (``_jitter_scale``): the jitter adds cov_reg
+            times dimension d's trajectory variance, whatever the units and the basis width.
     """
 
     def __init__(
@@ -72,10 +76,7 @@ class IProMP(ConditionableModel):
         mean = ridge.weights.mean(axis=0)
         centred = ridge.weights - mean
         cov = gaussian.symmetrize(centred.T @ centred / (len(fit_input.demos) - 1))
-        block_diag = np.diag(cov).reshape(n_dims, n_basis).mean(axis=1)
-        block_msq = (mean.reshape(n_dims, n_basis) ** 2).mean(axis=1)
-        scale = np.where(block_diag > 0.0, block_diag, np.where(block_msq > 0.0, block_msq, 1.0))
-        cov[np.diag_indices_from(cov)] += np.repeat(self._cov_reg * scale, n_basis)
+        cov[np.diag_indices_from(cov)] += np.repeat(self._cov_reg * self._jitter_scale(cov, mean, n_dims), n_basis)
         obs_noise = np.maximum(ridge.residual_var, OBS_NOISE_FLOOR * fit_input.dim_variance)
         self._stats = DemoStatistics(
             observed_dims=fit_input.observed_dims,
@@ -88,6 +89,24 @@ class IProMP(ConditionableModel):
         )
         self._state = ConditioningState.prior(self._stats)
         self._observed_cov_factor = None
+
+    def _jitter_scale(self, cov: np.ndarray, mean: np.ndarray, n_dims: int) -> np.ndarray:
+        """The jitter's unit per dimension, (D,) (weight units^2).
+
+        s_d = mean_z psi(z)^T S_dd psi(z) / mean_z psi(z)^T psi(z) over a phase grid, S_dd the
+        dimension-d block of the sample covariance: the isotropic weight variance whose
+        trajectory variance equals the demonstrations' (averaged over the phase). Measured on the
+        trajectory, not on the weights, so it does not grow with the near-invisible weight
+        directions of a wide basis. Falls back to the mean squared mean trajectory, then to 1.
+        """
+        n_basis = self._basis.n_basis
+        psi = self._basis.evaluate_unchecked(SCALE_PHASES)
+        blocks = np.einsum("dndm->dnm", cov.reshape(n_dims, n_basis, n_dims, n_basis))
+        trajectory_var = np.einsum("zn,dnm,zm->d", psi, blocks, psi) / SCALE_PHASES.size
+        trajectory_msq = ((psi @ mean.reshape(n_dims, n_basis).T) ** 2).mean(axis=0)
+        per_weight = np.einsum("zn,zn->", psi, psi) / SCALE_PHASES.size
+        scale = np.where(trajectory_var > 0.0, trajectory_var, np.where(trajectory_msq > 0.0, trajectory_msq, 1.0))
+        return scale / per_weight
 
     def _fit_statistics(self) -> DemoStatistics | None:
         return self._stats
@@ -116,8 +135,9 @@ class IProMP(ConditionableModel):
         Args:
             phases: (k,) in [0, 1].
             values: (k, n_observed), columns in the order of observed_dims.
-            noise: observation noise variance (units^2): scalar, (n_observed,) or
-                (n_observed, n_observed), the same for every observation.
+            noise: sensor noise variance (units^2): scalar, (n_observed,) or
+                (n_observed, n_observed), the same for every observation; the update adds the
+                model noise Sigma_y of the observed dims (a trajectory is H^T w + e_y).
             sequential: apply the observations one at a time (identical result up to rounding);
                 the default stacks them into one update.
 
@@ -172,18 +192,25 @@ class IProMP(ConditionableModel):
         sequential: bool,
         duration: float | None,
     ) -> IProMP:
-        """Condition on checked inputs whose basis rows psi (k, N) are already evaluated."""
+        """Condition on checked inputs whose basis rows psi (k, N) are already evaluated.
+
+        An observation is y = H_o w + e_y + e with the model noise e_y ~ N(0, Sigma_y,o) (eq. 3,
+        the part of a trajectory the basis does not represent) and the caller's noise e ~
+        N(0, noise_cov), so the update uses Sigma_y,o + noise_cov, as the likelihood does; the
+        caller's noise alone is what the observations record.
+        """
         stats = self._require_fitted()
         state = self._conditioning_state()
         observed = stats.observed_index
+        total_noise = noise_cov + np.diag(stats.obs_noise_var[observed])
         mean, cov = state.mean, state.cov
         if sequential:
             for row in range(phases.size):
                 mean, cov = gaussian.condition(
-                    mean, cov, psi[row : row + 1], observed, values[row : row + 1], noise_cov
+                    mean, cov, psi[row : row + 1], observed, values[row : row + 1], total_noise
                 )
         else:
-            mean, cov = gaussian.condition(mean, cov, psi, observed, values, noise_cov)
+            mean, cov = gaussian.condition(mean, cov, psi, observed, values, total_noise)
         new_state = ConditioningState(
             mean=frozen(mean),
             cov=frozen(cov),
