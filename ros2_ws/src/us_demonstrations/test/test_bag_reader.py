@@ -133,3 +133,14 @@ def test_find_bags_does_not_descend_into_bags_and_reports_missing_folders(make_b
     empty = tmp_path / "empty"
     empty.mkdir()
     assert read_bag_folder(empty) == ([], [])
+
+
+def test_bag_listing_more_messages_than_it_holds_is_truncated(make_bag) -> None:
+    path = make_bag("listed")
+    meta = path / "metadata.yaml"
+    n = read_bag(path).message_counts["/us/features"]
+    text = meta.read_text()
+    block = text.index("name: /us/features")
+    start = text.rindex(f"message_count: {n}", 0, block)
+    meta.write_text(text[:start] + f"message_count: {n + 5}" + text[start + len(f"message_count: {n}"):])
+    assert _reason(path) == f"truncated: read fewer messages than the bag lists (/us/features: {n} of {n + 5})"
