@@ -101,7 +101,8 @@ def test_too_few_messages_and_wrong_types(make_bag, tmp_path: Path) -> None:
     wrong = TopicSpec("/us/features", "std_msgs/msg/String", QosKind.RELIABLE, False, True, False, "wrong")
     with BagWriter(tmp_path, "wrong", topics=[wrong, "/probe/pose", "/us/confidence_moment"]) as bag:
         bag.write_message("/us/features", TYPESTORE.types["std_msgs/msg/String"](data="x"), 1)
-    assert _reason(tmp_path / "wrong") == "/us/features has type std_msgs/msg/String, expected std_msgs/msg/Float32MultiArray"
+    assert _reason(tmp_path / "wrong") == ("/us/features has type std_msgs/msg/String, "
+                                           "expected std_msgs/msg/Float32MultiArray")
 
 
 def test_malformed_features_message_skips_the_bag(tmp_path: Path) -> None:
@@ -110,8 +111,8 @@ def test_malformed_features_message_skips_the_bag(tmp_path: Path) -> None:
         for i in range(12):
             dim = T["std_msgs/msg/MultiArrayDimension"](label="area_m2,centroid_lateral_m", size=2, stride=2)
             values = np.float32([1.0, np.nan if i == 5 else 0.0])
-            msg = T["std_msgs/msg/Float32MultiArray"](layout=T["std_msgs/msg/MultiArrayLayout"](dim=[dim], data_offset=0),
-                                                      data=values)
+            layout = T["std_msgs/msg/MultiArrayLayout"](dim=[dim], data_offset=0)
+            msg = T["std_msgs/msg/Float32MultiArray"](layout=layout, data=values)
             bag.write_message("/us/features", msg, 10**9 + i)
             bag.write_message("/us/confidence_moment", msg, 10**9 + i)
             bag.write_message("/probe/pose", T["geometry_msgs/msg/PoseStamped"](

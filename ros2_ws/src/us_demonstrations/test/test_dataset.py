@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from us_demonstrations import (DIM_NAMES, FEATURE_LABELS, MOMENT_LABELS, OBSERVED_DIMS, CutRule, DemonstrationRecord,
-                               Series, SkippedBag, StatusSample, build_demonstration, read_bag)
+from us_demonstrations import (DIM_NAMES, FEATURE_LABELS, MOMENT_LABELS, OBSERVED_DIMS, BagMetadata, CutRule,
+                               DemonstrationRecord, Series, SkippedBag, StatusSample, build_demonstration, read_bag)
 from us_demonstrations.bag_reader import POSE_LABELS
 
 SPEED = 0.020          # m/s along world z from t = 1 s
@@ -36,10 +36,11 @@ def hand_made_record(centred_at: float | None = 2.5, visible: np.ndarray | None 
     tc = np.round(np.arange(31) * 0.1, 9)
     confidence = Series(tc, np.column_stack([1e6 * tc, 0.1 + 0.01 * tc, 0.5 + 0 * tc]), MOMENT_LABELS)
     statuses = () if centred_at is None else tuple(
-        StatusSample(stamp=float(s), level=0, name="clinician", message="", values={"centred": str(s >= centred_at).lower()})
+        StatusSample(stamp=float(s), level=0, name="clinician", message="",
+                     values={"centred": str(s >= centred_at).lower()})
         for s in np.round(np.arange(31) * 0.1, 9))
     return DemonstrationRecord(path=Path("hand_made"), start_time_ns=0, topic_types={}, message_counts={},
-                               metadata=None, features=features, confidence=confidence, poses=poses,  # type: ignore[arg-type]
+                               metadata=BagMetadata(), features=features, confidence=confidence, poses=poses,
                                pose_frame="world", statuses=statuses)
 
 
@@ -103,7 +104,8 @@ def test_unusable_records_are_skipped_with_their_reason() -> None:
         build_demonstration(sparse)
     with pytest.raises(SkippedBag, match="has 31 samples .at least 40 needed"):
         build_demonstration(record, CutRule(min_samples=40))
-    unlabelled = replace(record, confidence=Series(record.confidence.stamps, record.confidence.values[:, :1], ("moment",)))
+    one_column = Series(record.confidence.stamps, record.confidence.values[:, :1], ("moment",))
+    unlabelled = replace(record, confidence=one_column)
     with pytest.raises(SkippedBag, match="/us/confidence_moment has no moment_normalised"):
         build_demonstration(unlabelled)
     with pytest.raises(ValueError, match="motion_threshold_m"):

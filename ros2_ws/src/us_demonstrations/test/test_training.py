@@ -80,8 +80,8 @@ def test_calls_select_parameters_with_the_training_arrays(make_bag, tmp_path: Pa
         assert len(call["demos"]) == 4 and all(d.shape[1] == len(DIM_NAMES) for d in call["demos"])
     assert [d.source.name for d in result.demonstrations] == ["demo_0", "demo_1", "demo_2", "demo_3"]
     assert {s.path.name: s.reason.split(" (")[0] for s in result.skipped} == {
-        "corrupted": "corrupted bag", "never_centred": "no centred end: /scan/status never reports centred = true after "
-                                                      "the first motion"}
+        "corrupted": "corrupted bag",
+        "never_centred": "no centred end: /scan/status never reports centred = true after the first motion"}
     for name, path in result.model_files.items():
         model = us_promp_core.load_model(path)
         assert type(model).__name__ == name and path.name == MODEL_FILES[name]

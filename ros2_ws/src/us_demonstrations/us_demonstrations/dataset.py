@@ -243,7 +243,8 @@ def _end_index(record: DemonstrationRecord, t: np.ndarray, feats: np.ndarray, la
             return i, "features"
         i = j + 1
     raise SkippedBag(path, f"no centred end: the seroma is never visible with |centroid_lateral| < "
-                           f"{rule.centred_tolerance_m * 1e3:g} mm for {rule.centred_hold_s:g} s after the first motion")
+                           f"{rule.centred_tolerance_m * 1e3:g} mm for {rule.centred_hold_s:g} s "
+                           "after the first motion")
 
 
 def _uniform(times: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -98,8 +98,8 @@ def write_synthetic_demonstration(
 
     def labelled(labels: tuple[str, ...], values: list[float]):  # noqa: ANN202
         dim = _T["std_msgs/msg/MultiArrayDimension"](label=",".join(labels), size=len(labels), stride=len(labels))
-        return _T["std_msgs/msg/Float32MultiArray"](layout=_T["std_msgs/msg/MultiArrayLayout"](dim=[dim], data_offset=0),
-                                                    data=np.asarray(values, dtype=np.float32))
+        layout = _T["std_msgs/msg/MultiArrayLayout"](dim=[dim], data_offset=0)
+        return _T["std_msgs/msg/Float32MultiArray"](layout=layout, data=np.asarray(values, dtype=np.float32))
 
     events: list[tuple[float, int, str, object]] = []   # (time, order, topic, message)
     scenario = {"name": name, "synthetic": True, "seed": seed}

@@ -121,7 +121,8 @@ def train_from_bags(
         name = model_class.__name__
         log(f"selecting {name} parameters by {n_folds}-fold cross-validation")
         t_sel = time.monotonic()
-        selection = us_promp_core.select_parameters(model_class, arrays, list(OBSERVED_DIMS), folds=n_folds, progress=progress)
+        selection = us_promp_core.select_parameters(model_class, arrays, list(OBSERVED_DIMS), folds=n_folds,
+                                                    progress=progress)
         log(f"  {name}: {_format_params(selection.params)}, noise {_jsonable(selection.noise)}, "
             f"CV score {_jsonable(selection.score)} ({time.monotonic() - t_sel:.1f} s)")
         model = model_class(**selection.params).fit(arrays, list(OBSERVED_DIMS), dim_names=list(DIM_NAMES),
