@@ -9,4 +9,4 @@
     row_spacing_m: 0.00021484375   # depth per row, m (1e-6 .. 0.01)
     col_spacing_m: 0.00015625      # lateral per column, m (1e-6 .. 0.01)
     probe_frame: probe       # frame_id of /us/seroma
-    num_threads: 2           # torch CPU threads (1 .. 64)
+    num_threads: 1           # torch CPU threads for each frame (1 .. 64)

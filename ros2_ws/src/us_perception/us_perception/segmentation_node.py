@@ -16,7 +16,7 @@ A thin rclpy wrapper around `us_perception.Segmenter` and `us_perception.mask_fe
 Parameters (config/segmentation.yaml, `SPECS`): ``model_path`` ('' = the committed weights), ``threshold``,
 ``min_area_px`` (smaller mask components are removed before the mask and features are published),
 ``row_spacing_m`` / ``col_spacing_m`` (pixel size in depth / lateral), ``probe_frame``,
-``num_threads`` (torch CPU threads).
+``num_threads`` (torch CPU threads for each frame, default 1: the fastest setting here, see `us_perception.segmenter`).
 """
 from __future__ import annotations
 
@@ -29,7 +29,6 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import sys  # noqa: E402
 from typing import Any  # noqa: E402
 
-import torch  # noqa: E402
 from geometry_msgs.msg import PointStamped  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
@@ -58,7 +57,7 @@ SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("col_spacing_m", 0.040 / 256, "pixel size along the array (columns)", "m", 1e-6, 0.01,
                   dynamic=True),
     ParameterSpec("probe_frame", "probe", "frame_id of /us/seroma"),
-    ParameterSpec("num_threads", 2, "torch CPU threads", "", 1, 64),
+    ParameterSpec("num_threads", 1, "torch CPU threads for each frame (1 is fastest here, see us_perception.segmenter)", "", 1, 64),
 )
 
 
@@ -69,8 +68,8 @@ class SegmentationNode(Node):
         super().__init__(NODE_NAME, **node_kwargs)
         self.parameters = NodeParameters(self, SPECS, apply=self._apply)
         values = self.parameters.values
-        torch.set_num_threads(values["num_threads"])
-        self._segmenter = Segmenter(values["model_path"] or None, threshold=values["threshold"])
+        self._segmenter = Segmenter(values["model_path"] or None, threshold=values["threshold"],
+                                    threads=values["num_threads"])
         self._apply(values)
         self._frame = values["probe_frame"]
         self._dropped = 0
