@@ -143,6 +143,9 @@ def build_demonstration(record: DemonstrationRecord, rule: CutRule | None = None
 
     pose_t, pose_rows = _strictly_increasing(record.poses)
     conf_t, conf_rows = _strictly_increasing(confidence)
+    for topic, stamps in (("/probe/pose", pose_t), ("/us/confidence_moment", conf_t)):
+        if len(stamps) < 2:
+            raise SkippedBag(path, f"{topic} has all its messages at one time")
     lo, hi = max(pose_t[0], conf_t[0]), min(pose_t[-1], conf_t[-1])
     keep = (features.stamps >= lo) & (features.stamps <= hi)
     if keep.sum() < rule.min_samples:
@@ -202,10 +205,8 @@ def _strictly_increasing(series: Series) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _slerp(stamps: np.ndarray, quats: np.ndarray, at: np.ndarray) -> Rotation:
-    rotations = Rotation.from_quat(quats)
-    if len(stamps) == 1:
-        return Rotation.from_quat(np.repeat(quats, len(at), axis=0))
-    return Slerp(stamps, rotations)(np.clip(at, stamps[0], stamps[-1]))
+    """Orientations at ``at`` (within the stamps' range) by slerp between the neighbouring poses."""
+    return Slerp(stamps, Rotation.from_quat(quats))(np.clip(at, stamps[0], stamps[-1]))
 
 
 def _start_index(path: Path, positions: np.ndarray, rotations: Rotation, rule: CutRule) -> int:
