@@ -1,20 +1,24 @@
 """The simulated clinician's hand law and state machine, on poses made by hand (no physics)."""
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from us_common.geometry import Pose
-from us_sim_bridge.clinician import (Clinician, ControllerView, FailReason, HandParams, Phase, path_deviation,
-                                     plan_demonstration, surface_point)
-from us_sim_bridge.scenario import generate_scenarios
+from us_common.parameters import ParameterError, parameter_file_mismatches, read_parameter_file
+from us_sim_bridge.clinician import (Clinician, ControllerView, FailReason, HandParams, Phase, controller_view,
+                                     image_shows_centred, path_deviation, plan_demonstration, surface_point)
+from us_sim_bridge.clinician_params import SPECS, ClinicianNodeParams
+from us_sim_bridge.scenario import OperationArea, generate_scenarios
 
 SCENARIO = generate_scenarios(1, seed=11)[0]
 READY = ControllerView(ready=True, in_contact=True)
 INDENTATION_M = 0.003  # the probe sits this far inside the surface at 5 N
 DT = 0.004
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "clinician.yaml"
 
 
 @pytest.fixture()
@@ -239,3 +243,57 @@ def test_path_deviation_is_the_surface_distance_to_the_path(plan):
     across = np.cross(start.rotation[:, 2], motion)
     aside = slid(plan, start, 1e-3, across / np.linalg.norm(across))
     assert path_deviation(plan.path, plan.phantom, aside.position[None])[0] == pytest.approx(1e-3, rel=0.02)
+
+
+STATUS = {"mode": "hand_guiding", "state": "active", "fault": "none", "contact_force_n": "4.900",
+          "force_setpoint_n": "5.000", "in_contact": "true"}
+
+
+def test_the_controller_is_ready_once_its_set_force_is_steady_and_reached():
+    assert controller_view(STATUS, 5.0, 0.3) == ControllerView(ready=True, in_contact=True)
+    assert not controller_view(STATUS, None, 0.3).ready  # one status: still ramping, maybe
+    assert not controller_view(STATUS, 4.5, 0.3).ready  # the set force is ramping
+    assert not controller_view({**STATUS, "contact_force_n": "4.5"}, 5.0, 0.3).ready
+    assert not controller_view({**STATUS, "mode": "hold"}, 5.0, 0.3).ready
+    assert not controller_view({**STATUS, "state": "taring"}, 5.0, 0.3).ready
+    faulted = controller_view({**STATUS, "fault": "force_limit", "in_contact": "false"}, 5.0, 0.3)
+    assert faulted == ControllerView(ready=False, in_contact=False, fault="force_limit")
+    with pytest.raises(ValueError, match="lacks 'in_contact'"):
+        controller_view({k: v for k, v in STATUS.items() if k != "in_contact"}, 5.0, 0.3)
+    with pytest.raises(ValueError):
+        controller_view({**STATUS, "contact_force_n": "many"}, 5.0, 0.3)
+
+
+def test_the_image_shows_the_seroma_centred():
+    labels = ["area_m2", "centroid_lateral_m", "centroid_depth_m", "visible"]
+    assert image_shows_centred([1e-4, 0.5e-3, 0.02, 1.0], labels, 1e-3)
+    assert image_shows_centred([1e-4, -0.5e-3, 0.02, 1.0], [], 1e-3)  # unlabelled: the /us/features order
+    assert not image_shows_centred([1e-4, 2e-3, 0.02, 1.0], labels, 1e-3)
+    assert not image_shows_centred([0.0, 0.0, 0.0, 0.0], labels, 1e-3)  # not visible
+    assert image_shows_centred([1.0, 0.0], ["visible", "centroid_lateral_m"], 1e-3)  # by name, any order
+    with pytest.raises(ValueError, match="lack 'visible'"):
+        image_shows_centred([1e-4, 0.0], ["area_m2", "centroid_lateral_m"], 1e-3)
+    with pytest.raises(ValueError, match="3 feature values for 4 labels"):
+        image_shows_centred([1e-4, 0.0, 0.02], labels, 1e-3)
+
+
+def test_node_config_matches_the_specs():
+    values = read_parameter_file(CONFIG)
+    assert values["use_sim_time"] is True  # the clinician runs on the sim's clock
+    assert parameter_file_mismatches(values, SPECS) == []
+    params = ClinicianNodeParams.from_values({})
+    assert params.hand == HandParams() and params.area == OperationArea()
+    assert params.style.duration_s == (4.0, 9.0)
+
+
+@pytest.mark.parametrize("name, value, message", [
+    ("hand.max_force_n", 0.0, "outside"),
+    ("hand.slow_down_error_m", [2e-3, 1e-3], "low < high"),
+    ("expert.duration_s", [5.0, 1.0], "low <= high"),
+    ("control_rate_hz", "fast", "number"),
+    ("operation_area.center_xy_m", [0.5], "exactly 2"),
+])
+def test_bad_node_parameters_name_the_parameter(name, value, message):
+    with pytest.raises(ParameterError, match=message) as info:
+        ClinicianNodeParams.from_values({name: value})
+    assert info.value.name == name

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +42,7 @@ from scipy.spatial.transform import Rotation
 
 from us_common.geometry import Pose
 
-from .expert import ExpertStyle, SurfacePath, expert_path
+from .expert import FEATURE_NAMES, ExpertStyle, SurfacePath, expert_path
 from .phantom import Phantom
 from .scenario import OperationArea, Scenario, scenario_seed
 
@@ -119,6 +120,52 @@ class ControllerView:
     ready: bool  # in hand_guiding, active, the contact force at the (final) set force
     in_contact: bool
     fault: str = ""  # "" when none
+
+
+def controller_view(status: Mapping[str, str], previous_setpoint_n: float | None, settled_n: float) -> ControllerView:
+    """The controller as the clinician sees it, from the admittance's /scan/status values.
+
+    Args:
+        status: the key/values of one status (docs/admittance.md: mode, state, fault,
+            contact_force_n, force_setpoint_n, in_contact).
+        previous_setpoint_n: ``force_setpoint_n`` of the status before (None: none yet); ready
+            needs the set force to have stopped ramping, i.e. the same in two statuses.
+        settled_n: ready needs the contact force within this of the set force (N).
+
+    Raises:
+        ValueError: a key is missing or a number does not parse.
+    """
+    try:
+        force, setpoint = float(status["contact_force_n"]), float(status["force_setpoint_n"])
+        mode, state, fault, contact = status["mode"], status["state"], status["fault"], status["in_contact"]
+    except KeyError as exc:
+        raise ValueError(f"controller status lacks {exc}") from None
+    ready = (mode == "hand_guiding" and state == "active" and fault == "none"
+             and previous_setpoint_n is not None and setpoint == previous_setpoint_n
+             and abs(force - setpoint) <= settled_n)
+    return ControllerView(ready=ready, in_contact=contact == "true", fault="" if fault == "none" else fault)
+
+
+def image_shows_centred(values: Sequence[float], labels: Sequence[str], tolerance_m: float) -> bool:
+    """Whether /us/features show the seroma visible with ``|centroid_lateral_m| <= tolerance_m``.
+
+    Args:
+        values: the feature values.
+        labels: their names (the layout label; empty: the /us/features order `FEATURE_NAMES`).
+        tolerance_m: lateral tolerance (m).
+
+    Raises:
+        ValueError: the labels lack ``visible`` or ``centroid_lateral_m``, or do not match the values.
+    """
+    labels = tuple(labels) or FEATURE_NAMES
+    if len(labels) != len(values):
+        raise ValueError(f"{len(values)} feature values for {len(labels)} labels {list(labels)}")
+    named = dict(zip(labels, values))
+    try:
+        visible, lateral = float(named["visible"]), float(named["centroid_lateral_m"])
+    except KeyError as exc:
+        raise ValueError(f"features lack {exc} (labels {list(labels)})") from None
+    return visible > 0.5 and math.isfinite(lateral) and abs(lateral) <= tolerance_m
 
 
 @dataclass(frozen=True)
