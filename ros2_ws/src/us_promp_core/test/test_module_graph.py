@@ -33,12 +33,16 @@ def test_the_import_graph_is_acyclic():
 def test_layers():
     graph = package_imports()
     models = {"interaction_promp", "interval_promp"}
+    users = {"loading", "selection"}  # the top layer: modules that use the model classes
     assert graph["model_file"] == set()  # the format knows arrays and a class name only
     for name, deps in graph.items():
         if name != "loading":
             assert "loading" not in deps, name
-        if name not in models | {"loading"}:
+        if name not in models | users:
             assert not deps & models, f"{name} imports a model class"
+        if name in models:
+            assert not deps & users, f"{name} imports {deps & users}"
+    assert "selection" not in set().union(*graph.values())  # nothing in the package builds on it
     assert graph["interval_promp"] & models == {"interaction_promp"}
 
 

@@ -40,6 +40,11 @@ IntervalIProMP(n_basis=15, upper_width=None, lower_width=None, upper_ridge=1e-6,
 Both share the base ConditionableModel (the checks, files and shared attributes, once); the
 defaults are the reviewed constants IPROMP_DEFAULTS and INTERVAL_DEFAULTS (module defaults).
 load_model(path) -> IProMP | IntervalIProMP, whichever the file holds (MODEL_CLASSES by name).
+select_parameters(model_class, demos, observed_dims, *, folds=5, grid=None, noise=None,
+                  progress=False, fractions=..., stride=None, scored_dims=None) -> Selection
+    k-fold cross-validation over a grid (default_grid: n_basis, widths in centre spacings, ridge,
+    cov_reg, relative noise, gamma): Selection.params -> model_class(**params), .noise (per
+    observed dim, for condition), .score, .table; deterministic (fold = demo index mod folds).
 Every bad input raises ValueError naming the problem (ModelFileError, a ValueError, for files).
 The method as implemented is described in docs/method.md.
 """
@@ -51,6 +56,7 @@ from .interval_promp import IntervalIProMP
 from .loading import MODEL_CLASSES, load_model
 from .model_file import FORMAT_NAME, FORMAT_VERSION, ModelFileError
 from .phase_estimation import maximum_likelihood_duration
+from .selection import Selection, default_grid, select_parameters
 
 __all__ = [
     "FORMAT_NAME",
@@ -63,7 +69,10 @@ __all__ = [
     "IProMP",
     "IntervalIProMP",
     "ModelFileError",
+    "Selection",
+    "default_grid",
     "default_width",
     "load_model",
     "maximum_likelihood_duration",
+    "select_parameters",
 ]

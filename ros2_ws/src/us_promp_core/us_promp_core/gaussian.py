@@ -8,6 +8,8 @@ wrappers cost more than the arithmetic).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.linalg import lapack
 
@@ -95,6 +97,20 @@ def condition(
     Raises:
         ValueError: S is not numerically positive definite.
     """
+    whitened, step, _ = _whitened_update(mean, cov, psi, dims, values, noise_cov)
+    return mean + whitened.T @ step, cov - whitened.T @ whitened
+
+
+def _whitened_update(
+    mean: np.ndarray,
+    cov: np.ndarray,
+    psi: np.ndarray,
+    dims: slice | np.ndarray,
+    values: np.ndarray,
+    noise_cov: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(W = C^-1 A Sigma (k b, P), e = C^-1 (y - A mu) (k b,), C (k b, k b)) with
+    S = A Sigma A^T + R = C C^T, for the arguments of ``condition``."""
     n_points, n_basis = psi.shape
     n_weights, block = mean.size, values.shape[1]
     n_dims = n_weights // n_basis
@@ -107,10 +123,63 @@ def condition(
     points = np.arange(n_points)
     diagonal_blocks[points, :, points, :] += noise_cov
     factor = cholesky_lower(symmetrize(innovation), "innovation covariance R + A Sigma A^T")
-    whitened = _solve_lower(factor, a_sigma)  # W, (k b, P)
+    whitened = _solve_lower(factor, a_sigma)
     predicted = psi @ mean.reshape(n_dims, n_basis)[dims].T  # (k, b)
     step = _solve_lower(factor, (values - predicted).ravel())
-    return mean + whitened.T @ step, cov - whitened.T @ whitened
+    return whitened, step, factor
+
+
+@dataclass(frozen=True)
+class PrefixPosteriors:
+    """What conditioning on the first observations, one prefix after another, gives.
+
+    Args:
+        onestep: (k, b) prediction of each observation from the ones before it (the mean of
+            y_i given y_0..y_{i-1}).
+        means: (F, P) posterior weight mean after each prefix.
+    """
+
+    onestep: np.ndarray
+    means: np.ndarray
+
+
+def prefix_posteriors(
+    mean: np.ndarray,
+    cov: np.ndarray,
+    psi: np.ndarray,
+    dims: slice | np.ndarray,
+    values: np.ndarray,
+    noise_cov: np.ndarray,
+    counts: np.ndarray,
+) -> PrefixPosteriors:
+    """Sequential conditioning on block observations in their order, from one factorisation.
+
+    With S = A Sigma A^T + R = C C^T over all k observations (as ``condition``), the leading
+    block of C is the factor of any prefix's S, so with W = C^-1 A Sigma and e = C^-1 (y - A mu)
+    the posterior mean after the first n observations is mu + W[:n]^T e[:n] (a cumulative sum),
+    and the one-step prediction of observation i is y_i - C_ii e_i (C_ii its b x b diagonal
+    block). Equal to conditioning one observation at a time (up to rounding), in one O((k b)^3)
+    factorisation instead of k updates.
+
+    Args:
+        mean, cov, psi, dims, values, noise_cov: as for ``condition``.
+        counts: (F,) prefix lengths, each in [0, k].
+
+    Returns:
+        The one-step predictions and the posterior means after each prefix.
+
+    Raises:
+        ValueError: S is not numerically positive definite.
+    """
+    n_points, block = values.shape
+    whitened, step, factor = _whitened_update(mean, cov, psi, dims, values, noise_cov)
+    points = np.arange(n_points)
+    own = factor.reshape(n_points, block, n_points, block)[points, :, points, :]  # (k, b, b)
+    onestep = values - np.einsum("kij,kj->ki", own, step.reshape(n_points, block))
+    cumulative = np.cumsum(whitened * step[:, None], axis=0)
+    rows = np.asarray(counts, dtype=int) * block - 1
+    means = np.where((rows >= 0)[:, None], mean + cumulative[np.maximum(rows, 0)], mean)
+    return PrefixPosteriors(onestep=onestep, means=means)
 
 
 def block_log_likelihood(
