@@ -10,10 +10,9 @@ import pytest
 
 from usscan import study
 from usscan.study.data import (
-    OBSERVED_DIMS, FeatureScaler, StudyDemo, fractions_from_percent, make_demos, observed_indices, rmse_mm,
+    FeatureScaler, StudyDemo, fractions_from_percent, make_demos, observed_indices, rmse_mm,
 )
 from usscan.study.params import IntervalParams, load_selected
-from usscan.study.selection import adapt_alpha, blended_rmse, prefix_run
 
 
 @pytest.fixture(scope="module")
@@ -58,39 +57,6 @@ def test_features_are_standardised_on_training_samples_only(demos):
     constant = StudyDemo("c", demos[0].times_s, np.ones_like(demos[0].raw_state))
     with pytest.raises(ValueError, match="constant"):
         FeatureScaler.fit([constant, constant])
-
-
-def test_alpha_replay_equals_the_library_interval_model(demos):
-    """The CV shortcut (two iProMPs + replayed alpha law + closed-form blend) is the IntervalIProMP."""
-    scaler = FeatureScaler.fit(demos[:10])
-    states = [scaler.state(d) for d in demos[:10]]
-    params = IntervalParams(10, upper_width=2.0, lower_width=0.5, upper_ridge=1e-2, lower_ridge=1e-6,
-                            cov_reg=1e-4, gamma=300.0, noise=1e-2)
-    interval = params.model().fit(states, list(OBSERVED_DIMS))
-    upper = params.upper().model().fit(states, list(OBSERVED_DIMS))
-    lower = params.lower().model().fit(states, list(OBSERVED_DIMS))
-    demo = demos[11]
-    state, phases = scaler.state(demo), demo.phases
-    fractions = np.array([0.1, 0.4, 1.0])
-    obs = observed_indices(demo, 1.0, 4)
-    boundaries = np.array([observed_indices(demo, f, 4).size for f in fractions])
-    run_u = prefix_run(upper, state, phases, obs, boundaries, params.noise)
-    run_l = prefix_run(lower, state, phases, obs, boundaries, params.noise)
-    alpha = adapt_alpha(run_u.onestep[None], run_l.onestep[None], state[obs][:, :3], upper.dim_variance[:3],
-                        np.array([params.gamma]), params.alpha0, boundaries)[0, 0]
-    moved = False
-    for f, count in enumerate(boundaries):
-        conditioned = interval.condition(phases[obs[:count]], state[obs[:count]][:, :3], params.noise)
-        assert conditioned.alpha[3] == pytest.approx(alpha[f], abs=1e-12)
-        crisp = alpha[f] * run_u.robot[f] + (1 - alpha[f]) * run_l.robot[f]
-        np.testing.assert_allclose(conditioned.mean_trajectory(phases)[:, 3:], crisp, atol=1e-9)
-        errors_u, errors_l = run_u.robot[f] - demo.robot_mm, run_l.robot[f] - demo.robot_mm
-        closed = blended_rmse(np.array([[[alpha[f]]]]), np.array([[np.mean(np.sum(errors_u**2, 1))]]),
-                              np.array([[np.mean(np.sum(errors_l**2, 1))]]),
-                              np.array([[np.mean(np.sum(errors_u * errors_l, 1))]]))[0, 0, 0]
-        assert closed == pytest.approx(rmse_mm(crisp, demo.robot_mm), rel=1e-9)
-        moved |= abs(alpha[f] - params.alpha0) > 1e-3
-    assert moved  # the law did adapt alpha, so the comparison is not trivially 0.5 == 0.5
 
 
 def _namespace(**overrides):

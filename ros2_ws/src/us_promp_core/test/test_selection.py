@@ -174,3 +174,41 @@ def test_bad_input_is_a_clear_error(case):
     model_class, n_demos, kwargs, message = BAD[case]
     with pytest.raises(ValueError, match=message):
         select_parameters(model_class, basis_demos(1.0, n_demos, seed=6), [0, 1], **kwargs)
+
+
+def test_alpha_replay_equals_the_interval_model(make_demos):
+    """The shortcut (two iProMPs' prefix runs + replayed alpha law + closed-form blend) is the
+    IntervalIProMP: alpha, crisp robot prediction and its RMSE after each prefix (moved here with
+    the replay from the study's selection, tests/test_study.py)."""
+    demos = make_demos(11, seed=8)
+    params = dict(n_basis=10, upper_width=2.0 * default_width(10), lower_width=0.5 * default_width(10),
+                  upper_ridge=1e-2, lower_ridge=1e-6, cov_reg=1e-4, gamma=300.0)
+    interval = IntervalIProMP(**params).fit(demos[:10], [0, 1])
+    demo = demos[10]
+    z = np.linspace(0, 1, len(demo))
+    observed = np.arange(0, len(demo), 4)
+    counts = np.array([np.count_nonzero(z[observed] <= f + 1e-9) for f in FRACTIONS])
+    values = demo[observed][:, :2]
+    runs = {}
+    for name, model in (("upper", interval.upper), ("lower", interval.lower)):
+        noise = 1e-2 * np.eye(2) + np.diag(model.obs_noise_var[:2])
+        run = gaussian.prefix_posteriors(model.weight_mean, model.weight_cov, model.basis(z[observed]), slice(0, 2),
+                                         values, noise, counts)
+        robot = np.einsum("tn,fdn->ftd", model.basis(z), run.means.reshape(len(FRACTIONS), 4, 10)[:, 2:])
+        runs[name] = (run.onestep, robot)
+    alpha = selection_module.replay_alpha(runs["upper"][0][None], runs["lower"][0][None], values,
+                                          interval.dim_variance[:2], np.array([300.0]), 0.5, counts)[0, 0]
+    moved = False
+    for f, count in enumerate(counts):
+        conditioned = interval.condition(z[observed[:count]], values[:count], 1e-2)
+        assert conditioned.alpha[2] == pytest.approx(alpha[f], abs=1e-12)
+        upper, lower = runs["upper"][1][f], runs["lower"][1][f]
+        crisp = alpha[f] * upper + (1 - alpha[f]) * lower
+        np.testing.assert_allclose(conditioned.mean_trajectory(z)[:, 2:], crisp, atol=1e-9)
+        eu, el = upper - demo[:, 2:], lower - demo[:, 2:]
+        closed = selection_module.blended_rmse(np.array([[[alpha[f]]]]), np.array([[np.mean(np.sum(eu**2, 1))]]),
+                                               np.array([[np.mean(np.sum(el**2, 1))]]),
+                                               np.array([[np.mean(np.sum(eu * el, 1))]]))[0, 0, 0]
+        assert closed == pytest.approx(np.sqrt(np.mean(np.sum((crisp - demo[:, 2:]) ** 2, 1))), rel=1e-9)
+        moved |= abs(alpha[f] - 0.5) > 1e-3
+    assert moved  # the law did adapt alpha, so the comparison is not trivially 0.5 == 0.5
