@@ -136,9 +136,10 @@ class AdmittanceNode(Node):
     # ------------------------------------------------------------------ output
     def _on_timer(self) -> None:
         try:
-            out = self.controller.step(self._now())  # never raises; a fault stops it instead
-            self.command_pub.publish(Float64MultiArray(data=[float(v) for v in out.qdot]))
-            self._publish_status(out)
+            with quiet_shutdown(self.context):  # a stop mid-cycle is not an error
+                out = self.controller.step(self._now())  # never raises; a fault stops it instead
+                self.command_pub.publish(Float64MultiArray(data=[float(v) for v in out.qdot]))
+                self._publish_status(out)
         except Exception as exc:  # noqa: BLE001 - a broken publish must not kill the node
             self.get_logger().error(f"control cycle failed: {type(exc).__name__}: {exc}",
                                     throttle_duration_sec=THROTTLE_S)
