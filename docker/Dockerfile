@@ -11,9 +11,12 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
 RUN pip3 install --break-system-packages --no-cache-dir \
         --extra-index-url https://download.pytorch.org/whl/cpu \
         torch==2.13.0 monai==1.6.1 cvxopt==1.3.3 pybullet==3.2.7 pin==4.1.0 rosbags==0.11.9 \
-        matplotlib tqdm
+        threadpoolctl==3.8.0 matplotlib tqdm
 WORKDIR /ws
 COPY ros2_ws/src src
 RUN source /opt/ros/jazzy/setup.bash && colcon build --symlink-install
+# The usscan command line (study, scenarios, launch, topics, echo, ...).
+COPY tools tools
+RUN pip3 install --break-system-packages --no-cache-dir --no-deps -e tools/usscan
 RUN echo "source /opt/ros/jazzy/setup.bash && source /ws/install/setup.bash" >> /root/.bashrc
 CMD ["bash"]
