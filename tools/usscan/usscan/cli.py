@@ -47,6 +47,11 @@ COMMANDS: dict[str, Command] = {
                       netns="private"),
     "topics": Command("usscan.topics", "list the topics of the running graph: types, publishers, rates",
                       netns="graph"),
+    "record": Command("usscan.record", "record one demonstration bag per scenario (sim, perception, admittance, "
+                      "clinician, recorder)", netns="private"),
+    "replay": Command("usscan.replay", "publish a bag's messages back on their topics, with /clock from the bag",
+                      netns="graph"),
+    "train": Command("usscan.train", "train IProMP and IntervalIProMP from a folder of demonstration bags"),
     "echo": Command("usscan.echo", "print the messages of one topic of the running graph, one line each",
                     netns="graph"),
 }

@@ -1,0 +1,122 @@
+"""A client node for commands that drive a running graph (``usscan record``): service calls,
+parameter sets and topic watches with deadlines, on its own context with a background executor.
+
+Every wait is bounded: a node that died, a service that never appears or never answers is a
+`GraphError` naming it, so a command fails with a message instead of hanging.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Mapping
+from typing import Any, TypeVar
+
+import rclpy
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from std_srvs.srv import Trigger
+
+T = TypeVar("T")
+POLL_S = 0.02
+
+
+class GraphError(RuntimeError):
+    """The graph did not do what was asked in time (or a node of it died)."""
+
+
+class GraphClient:
+    """A node in its own context spinning on a thread; use as a context manager.
+
+    Args:
+        name: node name.
+        check: called at every poll of a wait (e.g. `orchestrator.Graph.check`, which raises when
+            a node died).
+    """
+
+    def __init__(self, name: str, check: Callable[[], None] | None = None) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context, enable_rosout=False)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._check = check or (lambda: None)
+        self._clients: dict[tuple[type, str], Any] = {}
+        self._thread = threading.Thread(target=self._spin, name=f"{name}_spin", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: BLE001 - shutting down
+                if not self.context.ok():
+                    return
+                raise
+
+    def wait(self, condition: Callable[[], T], what: str, timeout_s: float) -> T:
+        """Poll ``condition`` until truthy (returned), checking the graph meanwhile.
+
+        Raises:
+            GraphError: the deadline passed.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._check()
+            value = condition()
+            if value:
+                return value
+            if time.monotonic() > deadline:
+                raise GraphError(f"gave up after {timeout_s:g} s waiting for {what}")
+            time.sleep(POLL_S)
+
+    def client(self, srv_type: type, name: str) -> Any:
+        """The (cached) client of a service."""
+        key = (srv_type, name)
+        if key not in self._clients:
+            self._clients[key] = self.node.create_client(srv_type, name)
+        return self._clients[key]
+
+    def call(self, srv_type: type, name: str, request: Any, timeout_s: float) -> Any:
+        """Call a service (waiting for it to appear first); returns the response."""
+        client = self.client(srv_type, name)
+        self.wait(client.service_is_ready, f"the service {name}", timeout_s)
+        future = client.call_async(request)
+        self.wait(future.done, f"the answer of {name}", timeout_s)
+        return future.result()
+
+    def trigger(self, name: str, timeout_s: float) -> tuple[bool, str]:
+        """Call a std_srvs/Trigger service: (success, message)."""
+        response = self.call(Trigger, name, Trigger.Request(), timeout_s)
+        return bool(response.success), str(response.message)
+
+    def set_parameters(self, node: str, values: Mapping[str, Any], timeout_s: float) -> None:
+        """Set parameters of node ``node`` (e.g. ``/sim``).
+
+        Raises:
+            GraphError: the node refused one (its reason is in the message).
+        """
+        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                    for k, v in values.items()])
+        response = self.call(SetParameters, f"{node}/set_parameters", request, timeout_s)
+        for (key, _), result in zip(values.items(), response.results):
+            if not result.successful:
+                raise GraphError(f"{node} refused {key}: {result.reason}")
+
+    def watch(self, msg_type: type, topic: str, qos: QoSProfile, on_message: Callable[[Any], None]) -> None:
+        """Subscribe ``on_message`` (it runs on the spinning thread)."""
+        self.node.create_subscription(msg_type, topic, on_message, qos)
+
+    def close(self) -> None:
+        """Stop spinning and shut the context down."""
+        self.context.try_shutdown()
+        self._thread.join(timeout=2.0)
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+
+    def __enter__(self) -> GraphClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
