@@ -2,15 +2,16 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 import us_promp_core
+from us_promp_core.selection import Selection
 
 from us_demonstrations import DIM_NAMES, MODEL_FILES, OBSERVED_DIMS, BagWriter, train_from_bags
+from us_demonstrations.training import SCORED_DIMS
 
 needs_select_parameters = pytest.mark.skipif(
     not hasattr(us_promp_core, "select_parameters"),
@@ -56,27 +57,25 @@ def test_two_usable_bags_are_not_enough(make_bag, tmp_path: Path) -> None:
         train_from_bags(tmp_path / "bags", tmp_path / "out", log=lambda _: None)
 
 
-@dataclass
-class StandInSelection:
-    params: dict[str, Any]
-    noise: float = 1e-6
-    score: float = 0.5
-    table: list[dict[str, Any]] = field(default_factory=list)
-
-
 def test_calls_select_parameters_with_the_training_arrays(make_bag, tmp_path: Path, monkeypatch) -> None:
     """A stand-in records what train_from_bags asks; the fit, files and summaries are real."""
     calls: list[dict[str, Any]] = []
 
-    def stand_in(model_class, demos, observed_dims, *, folds=5, grid=None, noise=None, progress=False):
-        calls.append({"cls": model_class, "demos": demos, "observed": observed_dims, "folds": folds})
-        return StandInSelection(params={"n_basis": 8}, table=[{"n_basis": 8, "score": 0.5}])
+    def stand_in(model_class, demos, observed_dims, *, folds=5, grid=None, noise=None, progress=False,
+                 scored_dims=None):
+        calls.append({"cls": model_class, "demos": demos, "observed": observed_dims, "folds": folds,
+                      "scored": scored_dims})
+        rows = tuple({"params": {"n_basis": n}, "relative_noise": 1e-3, "score": score, "fold_scores": [score]}
+                     for n, score in ((6, 0.7), (8, 0.5)))
+        return Selection(model_class=model_class, params={"n_basis": 8}, noise=np.full(4, 1e-6), relative_noise=1e-3,
+                         score=0.5, table=rows, folds=min(folds, len(demos)), scoring="stand-in")
 
     monkeypatch.setattr(us_promp_core, "select_parameters", stand_in, raising=False)
     result = train_from_bags(demo_folder(make_bag, tmp_path), tmp_path / "out", folds=5, log=lambda _: None)
     assert [c["cls"] for c in calls] == [us_promp_core.IProMP, us_promp_core.IntervalIProMP]
     for call in calls:
         assert call["folds"] == 4 and list(call["observed"]) == list(OBSERVED_DIMS)
+        assert [DIM_NAMES[d] for d in call["scored"]] == ["dx_m", "dz_m"] == [DIM_NAMES[d] for d in SCORED_DIMS]
         assert len(call["demos"]) == 4 and all(d.shape[1] == len(DIM_NAMES) for d in call["demos"])
     assert [d.source.name for d in result.demonstrations] == ["demo_0", "demo_1", "demo_2", "demo_3"]
     assert {s.path.name: s.reason.split(" (")[0] for s in result.skipped} == {
@@ -91,8 +90,10 @@ def test_calls_select_parameters_with_the_training_arrays(make_bag, tmp_path: Pa
     assert summary["dim_names"] == list(DIM_NAMES) and summary["observed_dims"] == [0, 1, 2, 3]
     assert [Path(u["bag"]).name for u in summary["used"]] == ["demo_0", "demo_1", "demo_2", "demo_3"]
     assert [u["end_rule"] for u in summary["used"]] == ["status", "status", "status", "features"]
-    assert summary["models"]["IProMP"] == {"file": "iprompt.npz", "params": {"n_basis": 8}, "noise": 1e-6,
-                                           "score": 0.5, "table": [{"n_basis": 8, "score": 0.5}]}
+    model = summary["models"]["IProMP"]
+    assert model["file"] == "iprompt.npz" and model["params"] == {"n_basis": 8} and model["noise"] == [1e-6] * 4
+    assert model["score"] == 0.5 and model["n_candidates"] == 2 and model["folds"] == 4
+    assert [row["params"]["n_basis"] for row in model["best_candidates"]] == [8, 6]     # best first
     text = result.summary_md.read_text()
     assert "never_centred" in text and "corrupted bag" in text and "n_basis = 8" in text
     assert result.summary_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -33,6 +33,11 @@ from .dataset import DIM_NAMES, OBSERVED_DIMS, CutRule, Demonstration, build_dem
 
 #: the fewest usable bags training accepts
 MIN_DEMONSTRATIONS = 3
+#: the dims the cross-validation scores: the in-plane probe translation (dx, dz in m); rotations are
+#: in other units (rad), and the elevation dy is not determined by the image (docs/study.md)
+SCORED_DIMS = (DIM_NAMES.index("dx_m"), DIM_NAMES.index("dz_m"))
+#: candidate rows of the selection table kept in training.json / summary.md (best first)
+TOP_CANDIDATES = 10
 #: model file names in the output folder, by model class name
 MODEL_FILES = {"IProMP": "iprompt.npz", "IntervalIProMP": "interval.npz"}
 TRAINING_FORMAT = "us_demonstrations.training"
@@ -122,9 +127,9 @@ def train_from_bags(
         log(f"selecting {name} parameters by {n_folds}-fold cross-validation")
         t_sel = time.monotonic()
         selection = us_promp_core.select_parameters(model_class, arrays, list(OBSERVED_DIMS), folds=n_folds,
-                                                    progress=progress)
-        log(f"  {name}: {_format_params(selection.params)}, noise {_jsonable(selection.noise)}, "
-            f"CV score {_jsonable(selection.score)} ({time.monotonic() - t_sel:.1f} s)")
+                                                    progress=progress, scored_dims=list(SCORED_DIMS))
+        log(f"  {name}: {_format_params(selection.params)}; CV in-plane RMSE {selection.score * 1e3:.4f} mm "
+            f"({time.monotonic() - t_sel:.1f} s)")
         model = model_class(**selection.params).fit(arrays, list(OBSERVED_DIMS), dim_names=list(DIM_NAMES),
                                                     durations=durations)
         path = out_dir / MODEL_FILES[name]
@@ -157,9 +162,13 @@ def _summary(bags_dir: Path, demos: Sequence[Demonstration], skipped: Sequence[S
         "skipped": [{"bag": str(s.path), "reason": s.reason} for s in skipped],
         "dim_names": list(DIM_NAMES),
         "observed_dims": list(OBSERVED_DIMS),
+        "scored_dims": list(SCORED_DIMS),
         "cut_rule": asdict(rule),
         "models": {name: {"file": files[name].name, "params": dict(sel.params), "noise": sel.noise,
-                          "score": sel.score, "table": sel.table} for name, sel in selections.items()},
+                          "relative_noise": sel.relative_noise, "score": sel.score, "folds": sel.folds,
+                          "scoring": sel.scoring, "n_candidates": len(sel.table),
+                          "best_candidates": sorted(sel.table, key=lambda row: row["score"])[:TOP_CANDIDATES]}
+                   for name, sel in selections.items()},
         "train_time_s": seconds,
     }
 
@@ -180,10 +189,18 @@ def _markdown(summary: Mapping[str, Any]) -> str:
               "unobserved (probe motion in the start probe frame): "
               + ", ".join(f"{i} {n}" for i, n in enumerate(names) if i not in observed),
               "", "## Selected parameters (cross-validation on these demonstrations)", "",
-              "| model | file | parameters | noise (variance) | CV score |", "|:--|:--|:--|:--|:--|"]
+              "| model | file | parameters | noise variance per observed dim | CV RMSE (in-plane translation) |",
+              "|:--|:--|:--|:--|---:|"]
     for name, model in summary["models"].items():
-        lines.append(f"| {name} | {model['file']} | {_format_params(model['params'])} | "
-                     f"{json.dumps(_jsonable(model['noise']))} | {json.dumps(_jsonable(model['score']))} |")
+        noise = ", ".join(f"{v:.3g}" for v in np.ravel(model["noise"]))
+        lines.append(f"| {name} | {model['file']} | {_format_params(model['params'])} | {noise} | "
+                     f"{model['score'] * 1e3:.4f} mm |")
+    scored = ", ".join(names[i] for i in summary["scored_dims"])
+    for name, model in summary["models"].items():
+        lines += ["", f"{name}: {model['n_candidates']} candidates, {model['folds']} folds, scored on {scored}: "
+                  f"{model['scoring']}", "", "| rank | parameters | relative noise | CV RMSE |", "|---:|:--|---:|---:|"]
+        lines += [f"| {rank} | {_format_params(row['params'])} | {_jsonable(row['relative_noise'])} | "
+                  f"{row['score'] * 1e3:.4f} mm |" for rank, row in enumerate(model["best_candidates"], 1)]
     lines += ["", "Cut rule: " + ", ".join(f"{k} = {v:g}" for k, v in summary["cut_rule"].items()), "",
               "![learned mean and spread](summary.png)", ""]
     return "\n".join(lines)
@@ -241,7 +258,10 @@ def _display_unit(name: str) -> tuple[float, str]:
 
 
 def _format_params(params: Mapping[str, Any]) -> str:
-    return ", ".join(f"{k} = {_jsonable(v)}" for k, v in params.items()) or "the class defaults"
+    def text(value: Any) -> str:
+        return f"{value:.4g}" if isinstance(value, float) else str(_jsonable(value))
+
+    return ", ".join(f"{k} = {text(v)}" for k, v in params.items()) or "the class defaults"
 
 
 def _jsonable(value: Any) -> Any:
