@@ -1,6 +1,6 @@
 """The library's default hyper-parameters are the reviewed constants of us_promp_core.defaults.
 
-Their provenance is the study's selection (results/study/selected_params.json at commit 2ead67f);
+Their provenance is the study's selection (results/study/selected_params.json at commit 55eb347);
 the constants are copied, not read, so re-running the study cannot change these tests. Adopting a
 new selection means editing defaults.py and the reviewed values below together.
 """
@@ -12,10 +12,10 @@ from us_promp_core.defaults import IntervalDefaults, IProMPDefaults
 
 
 def test_reviewed_values():
-    assert IPROMP_DEFAULTS == IProMPDefaults(n_basis=15, width=0.5, ridge=1e-6, cov_reg=1e-5)
+    assert IPROMP_DEFAULTS == IProMPDefaults(n_basis=15, width=4.0, ridge=1e-6, cov_reg=1e-5)
     assert INTERVAL_DEFAULTS == IntervalDefaults(
-        n_basis=15, upper_width=4.0, lower_width=0.5, upper_ridge=1e-6, lower_ridge=1e-6,
-        cov_reg=1e-5, gamma=100.0, alpha0=0.5,
+        n_basis=15, upper_width=4.0, lower_width=0.5, upper_ridge=1e-6, lower_ridge=1.0,
+        cov_reg=1e-5, gamma=10.0, alpha0=0.5,
     )
 
 

@@ -6,6 +6,11 @@ exactly (a sigmoid progress of random timing plus a small fast wobble). An updat
 every observation as an exact sample of H^T w (the model noise Sigma_y left out) makes the
 weights explain that residual through near-invisible directions of the wide basis, and the robot
 prediction swings far beyond the prior's error; with Sigma_y in the update it does not.
+
+Narrower bases are left out on purpose: with 20 demos for 30 observed weights and the smallest
+cov_reg, chance cross-covariances can still put a narrow basis up to 1.3 times the prior at full
+observation here (ordinary over-fitting of a covariance learnt from few demos, not the update's
+gain), which is what cov_reg regularises and select_parameters chooses on the data.
 """
 import numpy as np
 import pytest

@@ -176,14 +176,15 @@ def test_fit_never_mutates_the_callers_arrays(demos):
 
 def test_each_demo_lies_on_its_own_phase():
     """The same basis-representable movement sampled at 201 or 51 points gives the same model."""
-    basis = IProMP(n_basis=8)
+    width = 0.5 / 7  # half a centre spacing: a well-conditioned basis (not the default 4 spacings)
+    basis = IProMP(n_basis=8, width=width)
     z_long, z_short = np.linspace(0, 1, 201), np.linspace(0, 1, 51)
     shape = np.random.default_rng(0).normal(size=(8, 2))
     amps = np.random.default_rng(1).normal(1, 0.2, 6)
     long = [a * basis.basis(z_long) @ shape for a in amps]
     mixed = [a * basis.basis(z) @ shape for a, z in zip(amps, [z_long, z_short] * 3)]
-    a = IProMP(n_basis=8, ridge=1e-10).fit(long, [0])
-    b = IProMP(n_basis=8, ridge=1e-10).fit(mixed, [0])
+    a = IProMP(n_basis=8, width=width, ridge=1e-10).fit(long, [0])
+    b = IProMP(n_basis=8, width=width, ridge=1e-10).fit(mixed, [0])
     np.testing.assert_allclose(b.weight_mean, a.weight_mean, atol=1e-6)
     np.testing.assert_allclose(b.mean_trajectory(z_short), a.mean_trajectory(z_short), atol=1e-6)
 

@@ -28,7 +28,7 @@ def test_defaults_and_structure(demos):
     model = IntervalIProMP().fit(demos, [0, 1])
     assert isinstance(model.upper, IProMP) and isinstance(model.lower, IProMP)
     assert model.upper.width > model.lower.width
-    assert model.upper.ridge == 1e-6 and model.lower.ridge == 1e-6 and model.gamma == 100.0
+    assert model.upper.ridge == 1e-6 and model.lower.ridge == 1.0 and model.gamma == 10.0
     np.testing.assert_array_equal(model.alpha, np.full(4, 0.5))
     assert model.alpha.shape == (4,) and model.alpha_history.shape == (1, 4)
     assert model.basis(np.linspace(0, 1, 9)).shape == (9, 15)
@@ -81,7 +81,7 @@ def test_alpha_stays_in_unit_interval_with_huge_gain(demos, new_trajectory):
 
 
 def test_alpha_moves_towards_the_narrow_model_when_it_predicts_better(step_demos, step_test):
-    model = IntervalIProMP(gamma=20.0).fit(step_demos, [0])
+    model = IntervalIProMP(gamma=20.0, lower_ridge=1e-6).fit(step_demos, [0])  # a lightly ridged narrow model
     z = np.linspace(0, 1, 100)
     idx = np.arange(0, 100, 4)
     post = model.condition(z[idx], step_test[idx][:, :1], 1e-4)

@@ -1,8 +1,12 @@
 """Default hyper-parameters of IProMP and IntervalIProMP: a reviewed constant.
 
-Provenance: the simulation study's 5-fold cross-validation over its 50 training demonstrations
-(never the test placements; docs/study.md), as written to results/study/selected_params.json by
-commit 2ead67f (2026-12-13) and reviewed by hand. The values are copied here, not read from that
+Provenance: the simulation study's 5-fold cross-validation (us_promp_core.select_parameters) over
+its 50 training demonstrations (never the test placements; docs/study.md), as written to
+results/study/selected_params.json by commit 55eb347, after conditioning took in the model noise
+Sigma_y and the jitter was scaled on the trajectory, and reviewed by hand (earlier: commit 2ead67f,
+IProMP width 0.5, interval lower ridge 1e-6 and gamma 100; the CV surface is flat: width 0.5 now
+scores within 0.2 % of 4.0). Other data sets want their own selection (select_parameters); these
+are the values for scans like the study's. The values are copied here, not read from that
 file, so re-running the study cannot change the library: adopt a new selection by editing this
 module (and docs/method.md) after reviewing it. Widths are in units of the basis-centre spacing
 1 / (N - 1) (basis.default_width); the conditioning noise is the caller's, so it has no default.
@@ -54,14 +58,14 @@ class IntervalDefaults:
     alpha0: float
 
 
-IPROMP_DEFAULTS = IProMPDefaults(n_basis=15, width=0.5, ridge=1e-6, cov_reg=1e-5)
+IPROMP_DEFAULTS = IProMPDefaults(n_basis=15, width=4.0, ridge=1e-6, cov_reg=1e-5)
 INTERVAL_DEFAULTS = IntervalDefaults(
     n_basis=15,
     upper_width=4.0,
     lower_width=0.5,
     upper_ridge=1e-6,
-    lower_ridge=1e-6,
+    lower_ridge=1.0,
     cov_reg=1e-5,
-    gamma=100.0,
+    gamma=10.0,
     alpha0=0.5,
 )
