@@ -42,3 +42,4 @@
       contact_lost_timeout_s: 0.5
       stale_pose_timeout_s: 0.5
       speed_filter_time_constant_s: 0.05
+      max_period_s: 0.02               # a longer period (node held up) advances the path by this only

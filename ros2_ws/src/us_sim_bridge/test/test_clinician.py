@@ -131,8 +131,16 @@ def test_the_pace_follows_the_lag(plan):
     for lag, pace in ((0.5 * lo, 1.0), (0.5 * (lo + hi), 0.5), (1.5 * hi, 0.0)):
         clinician, t = guiding(plan, params)
         probe = pressed(slid(plan, clinician.reference_pose(0.0), lag))
-        command = clinician.step(t + 0.1, probe, READY)
-        assert command.progress * plan.path.duration_s == pytest.approx(pace * 0.1, abs=1e-3), lag
+        for k in range(1, 26):
+            command = clinician.step(t + k * DT, probe, READY)
+        assert command.progress * plan.path.duration_s == pytest.approx(pace * 25 * DT, abs=1e-3), lag
+
+
+def test_a_long_period_advances_the_path_by_the_longest_period_only(plan):
+    params = HandParams()
+    clinician, t = guiding(plan, params)
+    command = clinician.step(t + 1.0, pressed(clinician.reference_pose(0.0)), READY)  # the caller was held up
+    assert command.progress * plan.path.duration_s == pytest.approx(params.max_period_s)
 
 
 def follow_the_path(clinician: Clinician, plan, t: float, **step_kwargs):

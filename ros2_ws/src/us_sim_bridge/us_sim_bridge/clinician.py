@@ -13,7 +13,8 @@ The hand law (frames: ``world``; ``n`` = the beam, probe z):
   surface (the face centre projected radially onto the sphere) to the reference's, with ``P``
   removing its component along the beam. Force ``F = K e + K_i integral(e) dt``, at most
   ``max_force_n``; the integral (at most ``max_integral_force_n``, frozen while the force
-  saturates) is the person pushing harder while the probe lags: it takes up the controller's
+  saturates or the probe lags beyond ``slow_down_error_m[1]``, where the person waits rather than
+  pushes harder) is the person pushing harder while the probe lags: it takes up the controller's
   damping, the gel friction and the force deadband. The hand never pushes along the beam: the
   controller regulates that axis, so the contact force stays the controller's;
 - roll about the beam: ``tau = (K_r e_r + K_ir integral(e_r) dt) n`` with ``e_r`` the reference's
@@ -22,7 +23,9 @@ The hand law (frames: ``world``; ``n`` = the beam, probe z):
   it (its tilt wobble is below 0.3 degrees);
 - pace: a person slows down when the probe lags. The path's clock (the phase of the reference)
   runs at real speed while the tracking error is below ``slow_down_error_m[0]`` and stops at
-  ``slow_down_error_m[1]`` (linear in between), so the probe never falls far behind.
+  ``slow_down_error_m[1]`` (linear in between), so the probe never falls far behind. A period
+  longer than ``max_period_s`` (the caller was held up) advances the path's clock and the integral
+  by ``max_period_s`` only.
 
 States: ``idle`` (a path loaded) -> `start` -> ``preparing`` (waiting until the controller holds the
 set force in hand guiding) -> ``guiding`` (the hand follows the path, then holds the centred pose)
@@ -98,6 +101,7 @@ class HandParams:
     contact_lost_timeout_s: float = 0.5
     stale_pose_timeout_s: float = 0.5
     speed_filter_time_constant_s: float = 0.05
+    max_period_s: float = 0.02  # a longer period (the caller was held up) counts as this long
 
     def __post_init__(self) -> None:
         for name, value in self.__dict__.items():
@@ -108,7 +112,7 @@ class HandParams:
         if not 0.0 < lo < hi:
             raise ValueError(f"HandParams.slow_down_error_m must be 0 < low < high, got {self.slow_down_error_m!r}")
         for name in ("max_force_n", "centred_dwell_s", "settle_timeout_s", "prepare_timeout_s",
-                     "off_path_error_m", "contact_lost_timeout_s", "stale_pose_timeout_s"):
+                     "off_path_error_m", "contact_lost_timeout_s", "stale_pose_timeout_s", "max_period_s"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"HandParams.{name} must be > 0, got {getattr(self, name)!r}")
 
@@ -286,7 +290,8 @@ class Clinician:
         Returns:
             The hand command; a zero wrench outside ``guiding``.
         """
-        dt = 0.0 if self._last_now is None else max(0.0, now - self._last_now)
+        # a person does not leap ahead when the hand was not looked after for a while
+        dt = 0.0 if self._last_now is None else min(max(0.0, now - self._last_now), self.params.max_period_s)
         self._last_now = now
         if probe is not None:
             self._track_speed(probe.position, dt)
@@ -348,7 +353,8 @@ class Clinician:
 
         force, saturated = _clip_norm(p.stiffness_n_per_m * error + p.integral_gain_n_per_m_s * self._integral,
                                       p.max_force_n)
-        if not saturated:
+        lo, hi = p.slow_down_error_m
+        if not saturated and self._error <= hi:  # lagging far behind, a person waits rather than pushes harder
             integral = self._integral + error * dt
             integral -= (integral @ beam) * beam  # only what the hand can push: in the surface plane
             self._integral = _clip_norm(integral, p.max_integral_force_n / max(p.integral_gain_n_per_m_s, 1e-12))[0]
@@ -358,7 +364,6 @@ class Clinician:
             self._roll_integral = float(np.clip(self._roll_integral + self._roll * dt, -limit, limit))
         torque = float(np.clip(torque, -p.max_torque_nm, p.max_torque_nm))
 
-        lo, hi = p.slow_down_error_m
         pace = float(np.clip((hi - self._error) / (hi - lo), 0.0, 1.0))
         self._path_time = min(self.path.duration_s, self._path_time + pace * dt)
 

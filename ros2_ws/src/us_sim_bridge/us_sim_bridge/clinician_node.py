@@ -28,6 +28,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float32MultiArray, String
 from std_srvs.srv import Trigger
 
@@ -45,6 +46,7 @@ from .scenario import Scenario, scenario_from_json
 NODE_NAME = "clinician"
 THROTTLE_S = 1.0
 WORLD_FRAMES = ("world", "panda_link0")
+NEWEST_RELIABLE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class ClinicianNode(Node):
@@ -70,7 +72,8 @@ class ClinicianNode(Node):
         self.hand_pub = self.create_publisher(WrenchStamped, "/sim/hand_wrench", qos.RELIABLE)
         self.status_pub = self.create_publisher(DiagnosticStatus, "/scan/status", qos.RELIABLE)
         self.create_subscription(String, "/sim/scenario", self._on_scenario, qos.LATCHED)
-        self.create_subscription(PoseStamped, "/probe/pose", self._on_pose, qos.RELIABLE)
+        # only the newest pose: after a hold-up the hand reacts to where the probe is, not to a backlog
+        self.create_subscription(PoseStamped, "/probe/pose", self._on_pose, NEWEST_RELIABLE)
         self.create_subscription(DiagnosticStatus, "/scan/status", self._on_status, qos.RELIABLE)
         self.create_subscription(Float32MultiArray, "/us/features", self._on_features, qos.RELIABLE)
         self.create_service(Trigger, "~/start", self._on_start)

@@ -42,6 +42,8 @@ _HAND_SPECS = {
     "contact_lost_timeout_s": ("fail (contact_lost) after this long out of contact", "s", 0.001, 60.0),
     "stale_pose_timeout_s": ("fail (stale_pose) after this long without /probe/pose", "s", 0.001, 60.0),
     "speed_filter_time_constant_s": ("low-pass time constant of the probe speed estimate", "s", 0.0, 1.0),
+    "max_period_s": ("a longer control period (the node was held up) advances the path by this only", "s",
+                     0.001, 1.0),
 }
 
 
