@@ -5,7 +5,7 @@ Quick use::
 
     from us_promp_core import IProMP, IntervalIProMP, load_model
 
-    model = IntervalIProMP(n_basis=15, gamma=100.0).fit(demos, observed_dims=[0, 1, 2, 3],
+    model = IntervalIProMP(n_basis=15, gamma=10.0).fit(demos, observed_dims=[0, 1, 2, 3],
                                                        dim_names=names, sample_rate=30.0)
     post = model.condition(phases, values, noise=1e-6)     # new model; `model` is unchanged
     path = post.mean_trajectory(np.linspace(0, 1, 200))    # (200, D) crisp prediction
@@ -31,7 +31,7 @@ IProMP(n_basis=15, width=None, ridge=1e-6, cov_reg=1e-5)
     save(path); IProMP.load(path)
 
 IntervalIProMP(n_basis=15, upper_width=None, lower_width=None, upper_ridge=1e-6,
-               lower_ridge=1e-6, cov_reg=1e-5, gamma=100.0, alpha0=0.5, unobserved_alpha="mean")
+               lower_ridge=1.0, cov_reg=1e-5, gamma=10.0, alpha0=0.5, unobserved_alpha="mean")
     the same fit / condition / condition_on_times / estimate_duration / log_likelihood /
     mean_trajectory / covariance_trajectory / variance_trajectory / prior / save / load, with
     conditioning always one observation at a time (alpha adapts before each);
