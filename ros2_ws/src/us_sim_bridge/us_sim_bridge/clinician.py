@@ -328,7 +328,8 @@ class Clinician:
         p = self.params
         if controller is not None and controller.fault:
             self._fail(FailReason.CONTROLLER_FAULT)
-        elif controller is not None and not controller.in_contact and now - self._since_contact > p.contact_lost_timeout_s:
+        elif (controller is not None and not controller.in_contact
+              and now - self._since_contact > p.contact_lost_timeout_s):
             self._fail(FailReason.CONTACT_LOST)
         elif probe is None and now - self._since_pose > p.stale_pose_timeout_s:
             self._fail(FailReason.STALE_POSE)
