@@ -19,7 +19,7 @@ Services (std_srvs/Trigger):
     (`recording.RecordingSummary`). The counts also go into the bag's metadata
     (``recorder.recorded``, ``recorder.published``, ``recorder.lost``).
 Publishes ~/status (diagnostic_msgs/DiagnosticStatus, reliable: state idle | recording, bag,
-messages so far) at ``status_rate_hz`` and on every start / stop.
+messages so far as JSON) at ``status_rate_hz`` of wall time and on every start / stop.
 Times: the receive time is the node clock (sim time with ``use_sim_time: true``, as in
 config/recorder.yaml); stamped messages are logged at their header stamp (`BagWriter`).
 """
@@ -31,6 +31,7 @@ import sys
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
@@ -105,7 +106,8 @@ class RecorderNode(Node):
         self.status_pub = self.create_publisher(DiagnosticStatus, "~/status", qos.RELIABLE)
         self.create_service(Trigger, "~/start", self._on_start)
         self.create_service(Trigger, "~/stop", self._on_stop)
-        self.create_timer(1.0 / self.parameters["status_rate_hz"], self._publish_status)
+        self.create_timer(1.0 / self.parameters["status_rate_hz"], self._publish_status,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))  # also while the sim is paused
         self.get_logger().info(
             f"recorder: {len(RECORDED_TOPICS)} topics subscribed (queues of {depth}), "
             f"{'sim' if self.get_parameter('use_sim_time').value else 'wall'} time; ~/start, ~/stop")

@@ -11,7 +11,9 @@ Published versus recorded: every DDS sample carries its publisher's publication 
 on ``/scan/status``, which several nodes publish, the DiagnosticStatus name) and counts, for each
 run of consecutive numbers, how many the publisher sent between the first and the last one this
 recording received. ``published - recorded`` are messages lost on the way (0 when the QoS and
-the queues are right). A publisher that restarts (numbers start again) opens a new run.
+the queues are right). A publisher that restarts (numbers start again) opens a new run. rclpy
+does not say which writer sent a sample, so a topic is taken to have one publisher, except
+/scan/status, where each writer is taken to publish under one DiagnosticStatus name.
 """
 from __future__ import annotations
 
