@@ -1,0 +1,192 @@
+"""The iProMP navigator: from live image features to the next probe target (ROS-free core of promp_navigator).
+
+One scan (`ScanMachine` gives the states, the quality gate and the safety rules):
+
+1. *exploring* (`elevation.ElevationProbe`): a short elevation excursion, +delta and -delta about
+   the start, whose area response fixes the side of the image plane the seroma is on (the mirror
+   ambiguity the features alone cannot resolve); the probe returns to the start;
+2. *following*: the path clock t runs (paused while the image is not good, slowed while the probe
+   lags the prediction); at each new image (10 Hz at most) the model is conditioned on the
+   features [area, centroid lateral, centroid depth, confidence moment] at t with the duration
+   estimated online (`phase.PhaseTracker`); the predicted motion (start probe frame), mirrored for
+   the -y side, becomes the predicted path in world through the start pose; the target is the
+   predicted pose ``lookahead_s`` ahead on it;
+3. *settling*: once the phase reaches 1 the target is the path's end; the scan is centred when the
+   probe is there and the image shows the seroma on the centre line (|lateral| < tolerance) for
+   ``centred_hold_s``; if that does not happen within ``settle_timeout_s`` the prediction is
+   exhausted.
+
+The model is any `IProMP` / `IntervalIProMP` fitted on the us_demonstrations arrays (dims by name,
+`dims.ModelLayout`), side-canonical (`elevation.canonical_side`) for the elevation to be predicted.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from us_common.geometry import Pose
+
+from ..conditionable import ConditionableModel
+from .dims import ModelLayout, motion_to_pose, pose_to_motion
+from .elevation import ElevationProbe, ElevationProbeConfig, ProbeStage
+from .phase import PhaseConfig, PhaseTracker
+from .scan_machine import Features, MachineConfig, Plan, ScanMachine, pose_rows
+
+
+@dataclass(frozen=True)
+class NavigatorConfig:
+    """Settings of the iProMP navigator (s, m).
+
+    Attributes:
+        machine: the shared state-machine rules.
+        phase: online phase / duration tracking.
+        explore: the exploratory elevation motion.
+        explore_elevation: False skips the exploration (side +1: the canonical model as is).
+        relative_noise: observation-noise variance of each feature = this x its variance over the
+            demonstrations (perception noise and the model's own misfit).
+        lookahead_s: the target is this far ahead (path time) on the predicted path.
+        path_points: points of the published predicted path.
+        lag_slowdown_m: the path clock slows from full speed when the probe lags the predicted
+            pose by the first distance (start-frame x-y) to a stop at the second.
+        centred_lateral_m: |centroid lateral| that counts as centred.
+        centred_hold_s: how long the centred image must hold at the path end.
+        arrive_tolerance_m: the probe is at the path end within this (start-frame x-y).
+        settle_timeout_s: at the path end this long without centring: prediction exhausted.
+    """
+
+    machine: MachineConfig = MachineConfig()
+    phase: PhaseConfig = PhaseConfig()
+    explore: ElevationProbeConfig = ElevationProbeConfig()
+    explore_elevation: bool = True
+    relative_noise: float = 1e-2
+    lookahead_s: float = 0.3
+    path_points: int = 50
+    lag_slowdown_m: tuple[float, float] = (0.002, 0.005)
+    centred_lateral_m: float = 1.0e-3
+    centred_hold_s: float = 0.3
+    arrive_tolerance_m: float = 1.0e-3
+    settle_timeout_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        lo, hi = self.lag_slowdown_m
+        if not (self.relative_noise > 0 and self.lookahead_s >= 0 and self.path_points >= 2 and 0 <= lo < hi
+                and self.centred_lateral_m > 0 and self.centred_hold_s >= 0 and self.arrive_tolerance_m > 0
+                and self.settle_timeout_s > 0):
+            raise ValueError(f"invalid NavigatorConfig {self}")
+
+
+@dataclass
+class _Scan:
+    """The state of one scan."""
+
+    start: Pose
+    tracker: PhaseTracker
+    probe: ElevationProbe
+    side: int = 0
+    stage: str = "exploring"
+    path_t: float = 0.0
+    explore_target: float = 0.0
+    settle_since: float | None = None
+    centred_since: float | None = None
+    motion: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))  # predicted path, start frame
+    compute_s: float = 0.0
+
+
+class PrompNavigator(ScanMachine):
+    """The iProMP / interval iProMP navigator (module docstring).
+
+    Args:
+        model: a fitted model (its prior is used); dims as `dims.ModelLayout` requires.
+        config: settings.
+        noise: observation-noise variance per observed dim (units^2); default
+            ``config.relative_noise`` x the dims' variance over the demonstrations.
+    """
+
+    def __init__(self, model: ConditionableModel, config: NavigatorConfig = NavigatorConfig(),
+                 noise: np.ndarray | None = None) -> None:
+        super().__init__(config.machine)
+        self.config = config
+        self.model = model.prior()
+        self.layout = ModelLayout.of(self.model.dim_names, self.model.observed_dims)
+        observed = np.asarray(self.model.observed_dims)
+        self.noise = (config.relative_noise * self.model.dim_variance[observed] if noise is None
+                      else np.asarray(noise, dtype=float))
+        self._grid = np.linspace(0.0, 1.0, config.path_points)
+        self._scan: _Scan | None = None
+
+    # ------------------------------------------------------------------ method
+    def _begin(self, now: float, start: Pose) -> None:
+        probe = ElevationProbe(self.config.explore)
+        scan = _Scan(start, PhaseTracker(self.model, self.noise, self.config.phase), probe)
+        if not self.config.explore_elevation:
+            scan.side, scan.stage = 1, "following"
+        self._scan = scan
+        scan.motion = self._predicted_motion()
+
+    def _may_lose_sight(self) -> bool:
+        return self._scan is None or self._scan.stage != "exploring"
+
+    def _alpha(self) -> np.ndarray:
+        return self._scan.tracker.alpha if self._scan is not None else np.zeros(0)
+
+    def _predicted_motion(self, phases: np.ndarray | None = None) -> np.ndarray:
+        """The predicted probe motion (len, 6) in the start frame, on the resolved side."""
+        scan = self._scan
+        mean = scan.tracker.mean(self._grid if phases is None else np.asarray(phases))
+        sign = self.layout.mirror_sign if scan.side < 0 else np.ones(mean.shape[1])
+        return (mean * sign)[:, self.layout.motion]
+
+    def _path_rows(self) -> np.ndarray:
+        scan = self._scan
+        return pose_rows([motion_to_pose(scan.start, m) for m in scan.motion])
+
+    def _plan(self, now: float, dt: float, features: Features, probe: Pose, new_image: bool) -> Plan:
+        scan = self._scan
+        executed = pose_to_motion(scan.start, probe)
+        if scan.stage == "exploring":
+            if new_image:
+                scan.explore_target = scan.probe.step(now, float(executed[1]),
+                                                      features.area_m2 if features.visible else 0.0)
+            if scan.probe.stage is ProbeStage.DONE:
+                scan.side, scan.stage = scan.probe.side, "following"
+            else:
+                target = motion_to_pose(scan.start, np.array([0.0, scan.explore_target, 0.0, 0.0, 0.0, 0.0]))
+                return Plan(target, self._path_rows(), "exploring", diagnostics=self._numbers())
+        return self._follow(now, dt, features, executed, new_image)
+
+    def _follow(self, now: float, dt: float, features: Features, executed: np.ndarray, new_image: bool) -> Plan:
+        scan, c = self._scan, self.config
+        tracker = scan.tracker
+        if scan.stage == "following":
+            lag = float(np.linalg.norm(self._predicted_motion([tracker.phase(scan.path_t)])[0, :2] - executed[:2]))
+            lo, hi = c.lag_slowdown_m
+            scan.path_t += dt * float(np.clip((hi - lag) / (hi - lo), 0.0, 1.0))
+        if new_image:
+            confidence = self._confidence.moment_normalised
+            values = np.array([features.area_m2, features.centroid_lateral_m, features.centroid_depth_m, confidence])
+            began = time.perf_counter()
+            if tracker.add(scan.path_t, values):
+                scan.compute_s = time.perf_counter() - began
+                scan.motion = self._predicted_motion()
+        if scan.stage == "following" and tracker.phase(scan.path_t) >= 1.0:
+            scan.stage, scan.settle_since = "settling", now
+        z_target = tracker.phase(scan.path_t + c.lookahead_s)
+        goal = self._predicted_motion([z_target])[0]
+        target = motion_to_pose(scan.start, goal)
+        done = exhausted = False
+        if scan.stage == "settling":
+            end = scan.motion[-1]
+            centred = (features.visible and abs(features.centroid_lateral_m) < c.centred_lateral_m
+                       and float(np.linalg.norm(end[:2] - executed[:2])) < c.arrive_tolerance_m)
+            scan.centred_since = (scan.centred_since if scan.centred_since is not None else now) if centred else None
+            done = scan.centred_since is not None and now - scan.centred_since >= c.centred_hold_s
+            exhausted = not done and now - scan.settle_since > c.settle_timeout_s
+        return Plan(target, self._path_rows(), scan.stage, done, exhausted, self._numbers())
+
+    def _numbers(self) -> dict[str, float]:
+        scan = self._scan
+        tracker = scan.tracker
+        return {"phase": tracker.phase(scan.path_t), "duration_s": tracker.duration, "side": float(scan.side),
+                "observations": float(tracker.n_observations), "compute_s": scan.compute_s}

@@ -1,0 +1,372 @@
+"""The scan state machine every navigation method shares: inputs, outputs, states, safety rules.
+
+    idle --start--> scanning --> centred | failed (timeout, lost, fault, prediction_exhausted, stopped)
+
+A method (`PrompNavigator`, `VisualServo`) only says, for each good image, where the probe should
+go (`ScanMachine._plan`); the machine around it applies the rules that hold for all of them:
+
+- *image quality first* (`quality`): while perception is stale (an input older than 0.2 s) the
+  target stays where it was (the probe does not move on); while the image is poor (low confidence:
+  partial contact, a gel gap) the probe holds where the poor stretch began and tilts about its
+  elevation axis (y) so that the side that lost contact presses in (the confidence moment tells
+  the side), at a bounded rate and angle; it goes on when the image is good again, keeping the
+  tilt that restored contact. The method's clock and observations pause meanwhile;
+- *safety*: the target moves at most ``max_speed_mps`` / ``max_angular_speed_radps`` per second
+  and stays within ``max_lead_m`` of the probe in the probe's x-y plane (the beam axis is force
+  regulated by the controller); a controller fault, ``timeout_s`` of scanning, or the seroma out
+  of sight for ``lost_s`` end the scan as failed.
+
+Inputs (all times on one clock, s; the node uses the ROS clock, sim time in simulation): the
+newest `Features` (/us/features), `Confidence` (/us/confidence_moment), `ProbeState`
+(/probe/pose, world) and the controller's fault (/scan/status). Output per `step`:
+`NavigatorOutput` (target pose in world, the predicted probe path in world, alpha, state, reason,
+diagnostics). The node republishes the last target at >= 10 Hz (the admittance watchdog).
+"""
+from __future__ import annotations
+
+import abc
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from us_common.geometry import Pose
+
+from .dims import pose_array
+from .quality import Quality, QualityConfig, QualityGate, Verdict
+
+
+class ScanState(str, enum.Enum):
+    """The scan's state (published on /scan/status)."""
+
+    IDLE = "idle"
+    SCANNING = "scanning"
+    CENTRED = "centred"
+    FAILED = "failed"
+
+    @property
+    def final(self) -> bool:
+        """True for centred and failed."""
+        return self in (ScanState.CENTRED, ScanState.FAILED)
+
+
+class FailReason(str, enum.Enum):
+    """Why a scan failed (``none`` otherwise)."""
+
+    NONE = "none"
+    TIMEOUT = "timeout"
+    LOST = "lost"
+    FAULT = "fault"
+    PREDICTION_EXHAUSTED = "prediction_exhausted"
+    STOPPED = "stopped"
+
+
+@dataclass(frozen=True)
+class Features:
+    """The seroma features of one image (/us/features): stamp (s), area (m^2), centroid (m, probe frame)."""
+
+    stamp_s: float
+    area_m2: float
+    centroid_lateral_m: float
+    centroid_depth_m: float
+    visible: bool
+
+
+@dataclass(frozen=True)
+class Confidence:
+    """The confidence summary of one image (/us/confidence_moment): stamp (s), moment_normalised, mean."""
+
+    stamp_s: float
+    moment_normalised: float
+    mean_confidence: float
+
+
+@dataclass(frozen=True)
+class ProbeState:
+    """The probe pose (world frame) at ``stamp_s`` (s)."""
+
+    stamp_s: float
+    pose: Pose
+
+
+@dataclass(frozen=True)
+class NavigatorOutput:
+    """What one step decided.
+
+    Attributes:
+        state: idle, scanning, centred, failed.
+        reason: why it failed (``none`` otherwise).
+        stage: what the method does now (e.g. exploring, following, settling, holding, restoring).
+        target: the probe pose to go to (world), None when idle or before the first pose.
+        path: (n, 7) the predicted probe path in world, rows [x, y, z, qx, qy, qz, qw] (m).
+        alpha: the interval model's alpha per model dim (empty for other methods).
+        detail: a short human-readable explanation of the state / stage.
+        diagnostics: numbers for /scan/status (latency_s: now - stamp of the image the target is
+            conditioned on; compute_s: the method's computation for it; phase, duration_s, side, ...).
+    """
+
+    state: ScanState
+    reason: FailReason = FailReason.NONE
+    stage: str = ""
+    target: Pose | None = None
+    path: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))
+    alpha: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    detail: str = ""
+    diagnostics: dict[str, float] = field(default_factory=dict)
+
+    def status_values(self) -> list[tuple[str, str]]:
+        """Key/value pairs for /scan/status (``centred`` is true once centred)."""
+        values = [("state", self.state.value), ("reason", self.reason.value), ("stage", self.stage),
+                  ("centred", str(self.state is ScanState.CENTRED).lower()), ("detail", self.detail)]
+        return values + [(k, f"{v:.6g}") for k, v in self.diagnostics.items()]
+
+
+@dataclass(frozen=True)
+class MachineConfig:
+    """The shared rules (s, m, rad).
+
+    Attributes:
+        timeout_s: scanning longer than this fails (timeout).
+        lost_s: the seroma out of sight (in good images) this long fails (lost).
+        max_speed_mps: the target's largest speed.
+        max_angular_speed_radps: the target's largest angular speed.
+        max_lead_m: the target at most this far ahead of the probe in the probe x-y plane.
+        restore_tilt_rate_radps: tilt speed while restoring contact.
+        max_restore_tilt_rad: the largest restoring tilt.
+        quality: the image-quality gate.
+    """
+
+    timeout_s: float = 60.0
+    lost_s: float = 1.0
+    max_speed_mps: float = 0.01
+    max_angular_speed_radps: float = 0.2
+    max_lead_m: float = 0.005
+    restore_tilt_rate_radps: float = math.radians(4.0)
+    max_restore_tilt_rad: float = math.radians(8.0)
+    quality: QualityConfig = QualityConfig()
+
+    def __post_init__(self) -> None:
+        for name in ("timeout_s", "lost_s", "max_speed_mps", "max_angular_speed_radps", "max_lead_m",
+                     "restore_tilt_rate_radps", "max_restore_tilt_rad"):
+            if not (isinstance(getattr(self, name), (int, float)) and getattr(self, name) > 0):
+                raise ValueError(f"{type(self).__name__}.{name} must be > 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A method's answer for one good step.
+
+    Attributes:
+        target: where the probe should go (world), before the machine's rate limits.
+        path: (n, 7) the predicted path (world).
+        stage: what the method is doing.
+        done: the method says the seroma is centred.
+        exhausted: the method has nothing more to try (fails: prediction_exhausted).
+        diagnostics: extra numbers for the output.
+    """
+
+    target: Pose
+    path: np.ndarray
+    stage: str
+    done: bool = False
+    exhausted: bool = False
+    diagnostics: dict[str, float] = field(default_factory=dict)
+
+
+class ScanMachine(abc.ABC):
+    """The shared state machine (module docstring); a method implements `_begin` and `_plan`."""
+
+    def __init__(self, config: MachineConfig) -> None:
+        self.machine_config = config
+        self.gate = QualityGate(config.quality)
+        self._features: Features | None = None
+        self._confidence: Confidence | None = None
+        self._probe: ProbeState | None = None
+        self._fault = ""
+        self._reset_scan()
+        self.state = ScanState.IDLE
+
+    def _reset_scan(self) -> None:
+        self.state = ScanState.IDLE
+        self.reason = FailReason.NONE
+        self.detail = ""
+        self._start_s = 0.0
+        self._last_step_s: float | None = None
+        self._target: Pose | None = None
+        self._last_plan: Plan | None = None
+        self._used_stamp: float | None = None
+        self._last_visible_s = 0.0
+        self._hold_pose: Pose | None = None
+        self._tilt = 0.0  # restoring tilt about the probe y axis (rad), kept once contact is back
+        self._diagnostics: dict[str, float] = {}
+        self.gate.reset()
+
+    # ------------------------------------------------------------------ inputs
+    def observe_features(self, features: Features) -> None:
+        """The newest /us/features."""
+        self._features = features
+
+    def observe_confidence(self, confidence: Confidence) -> None:
+        """The newest /us/confidence_moment."""
+        self._confidence = confidence
+
+    def observe_probe(self, probe: ProbeState) -> None:
+        """The newest /probe/pose (world)."""
+        self._probe = probe
+
+    def observe_fault(self, fault: str) -> None:
+        """The controller's latched fault ('' or 'none': no fault)."""
+        self._fault = "" if fault in ("", "none") else fault
+
+    # ------------------------------------------------------------------ commands
+    def start(self, now: float) -> str | None:
+        """Start a scan from the current probe pose; returns why it cannot start, or None."""
+        if self.state is ScanState.SCANNING:
+            return "already scanning"
+        if self._probe is None:
+            return "no probe pose yet"
+        if self._fault:
+            return f"the controller is faulted ({self._fault})"
+        self._reset_scan()
+        self.state = ScanState.SCANNING
+        self._start_s = self._last_visible_s = float(now)
+        self._target = self._probe.pose
+        self._begin(now, self._probe.pose)
+        return None
+
+    def stop(self, now: float) -> None:
+        """Stop a running scan (failed: stopped); the target stays at the probe."""
+        if self.state is ScanState.SCANNING:
+            self._finish(ScanState.FAILED, FailReason.STOPPED, "stopped on request")
+            if self._probe is not None:
+                self._target = self._probe.pose
+
+    def reset(self) -> None:
+        """Back to idle, forgetting the scan (inputs are kept)."""
+        self._reset_scan()
+
+    def _finish(self, state: ScanState, reason: FailReason, detail: str) -> None:
+        self.state, self.reason, self.detail = state, reason, detail
+
+    # ------------------------------------------------------------------ method API
+    @abc.abstractmethod
+    def _begin(self, now: float, start: Pose) -> None:
+        """A scan starts at ``start`` (world)."""
+
+    @abc.abstractmethod
+    def _plan(self, now: float, dt: float, features: Features, probe: Pose, new_image: bool) -> Plan:
+        """Where to go, for a good image; ``dt`` (s) is the good time since the last step."""
+
+    def _alpha(self) -> np.ndarray:
+        """The method's alpha (empty unless an interval model)."""
+        return np.zeros(0)
+
+    # ------------------------------------------------------------------ the cycle
+    def step(self, now: float) -> NavigatorOutput:
+        """One decision at ``now`` (s): call it at each new image and at least at 10 Hz."""
+        dt = 0.0 if self._last_step_s is None else max(0.0, now - self._last_step_s)
+        self._last_step_s = now
+        if self.state is ScanState.SCANNING:
+            self._scan_cycle(now, dt)
+        return self._output()
+
+    def _scan_cycle(self, now: float, dt: float) -> None:
+        if self._fault:
+            self._finish(ScanState.FAILED, FailReason.FAULT, f"controller fault: {self._fault}")
+            return
+        if now - self._start_s > self.machine_config.timeout_s:
+            self._finish(ScanState.FAILED, FailReason.TIMEOUT, f"not centred within {self.machine_config.timeout_s} s")
+            return
+        f, c, p = self._features, self._confidence, self._probe
+        quality = self.gate.assess(now, (f and f.stamp_s, c and c.stamp_s, p and p.stamp_s),
+                                   c.mean_confidence if c else float("nan"), c.moment_normalised if c else float("nan"))
+        if quality.verdict is Verdict.STALE:
+            self._hold("holding", quality)
+            return
+        if quality.verdict is Verdict.POOR:
+            self._restore(dt, quality)
+            return
+        self._hold_pose = None
+        new_image = f.stamp_s != self._used_stamp
+        if f.visible:
+            self._last_visible_s = now
+        elif now - self._last_visible_s > self.machine_config.lost_s and self._may_lose_sight():
+            self._finish(ScanState.FAILED, FailReason.LOST, f"seroma out of sight for {self.machine_config.lost_s} s")
+            return
+        plan = self._plan(now, dt, f, p.pose, new_image)
+        if new_image:
+            self._used_stamp = f.stamp_s
+            self._diagnostics["latency_s"] = now - f.stamp_s
+        self._last_plan = plan
+        self._diagnostics.update(plan.diagnostics)
+        self._target = self._limited(self._tilted(plan.target), p.pose, dt)
+        self.detail = plan.stage
+        if plan.done:
+            self._finish(ScanState.CENTRED, FailReason.NONE, "seroma centred")
+        elif plan.exhausted:
+            self._finish(ScanState.FAILED, FailReason.PREDICTION_EXHAUSTED, "the prediction ended without centring")
+
+    def _may_lose_sight(self) -> bool:
+        """False while the method's own motion may take the seroma out of view on purpose."""
+        return True
+
+    def _hold(self, stage: str, quality: Quality) -> None:
+        """Stale perception: the target stays where it was."""
+        self.detail = f"{stage}: {quality.detail}"
+        self._diagnostics["quality_stale"] = 1.0
+
+    def _restore(self, dt: float, quality: Quality) -> None:
+        """Poor image: hold where it began and tilt the lost side into the tissue."""
+        probe = self._probe.pose
+        if self._hold_pose is None:
+            self._hold_pose = self._target if self._target is not None else probe
+        c = self.machine_config
+        # a rotation by +theta about probe y lifts the +x end: a lost right side (+1) needs -theta
+        self._tilt = float(np.clip(self._tilt - quality.lost_side * c.restore_tilt_rate_radps * dt,
+                                   -c.max_restore_tilt_rad, c.max_restore_tilt_rad))
+        hold = self._hold_pose
+        tilt = Rotation.from_rotvec([0.0, self._tilt, 0.0]).as_matrix()
+        self._target = self._limited(Pose(hold.position, hold.rotation @ tilt), probe, dt)
+        self.detail = f"restoring contact: {quality.detail}"
+        self._diagnostics["restore_tilt_rad"] = self._tilt
+
+    def _tilted(self, pose: Pose) -> Pose:
+        """A planned pose with the restoring tilt kept (about its own y axis)."""
+        if self._tilt == 0.0:
+            return pose
+        return Pose(pose.position, pose.rotation @ Rotation.from_rotvec([0.0, self._tilt, 0.0]).as_matrix())
+
+    def _limited(self, goal: Pose, probe: Pose, dt: float) -> Pose:
+        """``goal`` reached from the last target at the speed limits, within max_lead of the probe."""
+        c = self.machine_config
+        last = self._target if self._target is not None else probe
+        step = goal.position - last.position
+        reach = c.max_speed_mps * dt
+        if np.linalg.norm(step) > reach:
+            step *= reach / np.linalg.norm(step)
+        position = last.position + step
+        lead = position - probe.position
+        tangential = lead - probe.rotation[:, 2] * (lead @ probe.rotation[:, 2])
+        if np.linalg.norm(tangential) > c.max_lead_m:
+            position = position - tangential * (1.0 - c.max_lead_m / np.linalg.norm(tangential))
+        turn = Rotation.from_matrix(last.rotation.T @ goal.rotation).as_rotvec()
+        angle_reach = c.max_angular_speed_radps * dt
+        if np.linalg.norm(turn) > angle_reach:
+            turn *= angle_reach / np.linalg.norm(turn)
+        return Pose(position, last.rotation @ Rotation.from_rotvec(turn).as_matrix())
+
+    def _output(self) -> NavigatorOutput:
+        plan = self._last_plan
+        path = plan.path if plan is not None else np.zeros((0, 7))
+        stage = "" if self.state is ScanState.IDLE else (plan.stage if plan is not None else "starting")
+        if self.state is ScanState.SCANNING and self.detail and not self.detail.startswith(stage):
+            stage = self.detail.split(":")[0]
+        return NavigatorOutput(self.state, self.reason, stage, self._target, path, self._alpha(), self.detail,
+                               dict(self._diagnostics))
+
+
+def pose_rows(poses: list[Pose]) -> np.ndarray:
+    """(n, 7) rows [x, y, z, qx, qy, qz, qw] of poses."""
+    return np.array([pose_array(p) for p in poses]) if poses else np.zeros((0, 7))
