@@ -11,7 +11,7 @@ TRIGGER it waits for one new message on every REPLY topic before going on (``--r
 so a node that keeps only its newest input (the perception nodes) sees every frame. Example:
 replay the images of a bag through live perception and watch it reproduce /us/features::
 
-    usscan replay BAG --fast --topics /us/image /us/image_info --lockstep /us/image:/us/features
+    usscan replay BAG --fast --topics /us/image --lockstep /us/image:/us/features
 
 ``--topics`` / ``--exclude`` choose what is published (leave out the topics the live nodes
 publish themselves). It runs in the network namespace of the graph it feeds (as ``topics`` /
@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         reader.open()
     except Exception as exc:  # noqa: BLE001 - any unreadable bag is the user's input error
         raise ValueError(f"{args.bag}: cannot read the bag ({type(exc).__name__}: {exc})") from None
-    with reader:
+    try:
         types = {c.topic: c.msgtype for c in reader.connections}
         chosen = [t for t in (args.topics or types) if t not in args.exclude]
         missing = [t for t in chosen if t not in types]
@@ -125,19 +125,21 @@ def run(args: argparse.Namespace) -> int:
                         message_class(types[topic]), topic,
                         lambda _m, t=topic: replies_seen.__setitem__(t, replies_seen[t] + 1), deep, raw=True))
 
-            def ready() -> bool:
-                if lockstep:
-                    return (pubs[lockstep[0]].get_subscription_count() > 0
-                            and all(s.get_publisher_count() > 0 for s in reply_subs))
-                return all(p.get_subscription_count() > 0 for p in pubs.values())
+            def lockstep_ready() -> bool:
+                return not lockstep or (pubs[lockstep[0]].get_subscription_count() > 0
+                                        and all(s.get_publisher_count() > 0 for s in reply_subs))
 
+            everyone = [*pubs.values(), *([clock] if clock is not None else [])]
             deadline = time.monotonic() + args.wait
-            while not ready() and time.monotonic() < deadline:
+            while not (lockstep_ready() and all(p.get_subscription_count() > 0 for p in everyone)) \
+                    and time.monotonic() < deadline:
                 spin_for(executor, DISCOVERY_S)
-            if lockstep and not ready():
+            if not lockstep_ready():
                 raise ValueError(f"--lockstep: no subscriber of {lockstep[0]} or no publisher of "
                                  f"{', '.join(lockstep[1])} within {args.wait:g} s")
             published, unanswered = _play(reader, connections, pubs, clock, executor, args, lockstep, replies_seen)
+    finally:
+        reader.close()
     counts = ", ".join(f"{t} {n}" for t, n in published.items())
     print(f"replayed {sum(published.values())} messages from {args.bag}: {counts}", file=sys.stderr)
     if unanswered:
