@@ -69,6 +69,7 @@ def graph_and_bench(tmp_path_factory):
         with Graph(specs, tmp_path_factory.mktemp("clinician_graph")) as graph, Bench() as bench:
             bench.wait_for(lambda: bench.last("clinician").get("state") == "idle", "the clinician idle")
             bench.wait_for(lambda: bench.last("admittance").get("state") == "active", "the controller active")
+            bench.wait_for(lambda: bench.latest("scenario") is not None, "the latched /sim/scenario")
             yield graph, bench
 
 

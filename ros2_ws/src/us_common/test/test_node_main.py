@@ -1,4 +1,6 @@
 """run_node: a context shutdown while a callback runs ends it cleanly; failing callbacks are logged."""
+import os
+import signal
 import threading
 
 import pytest
@@ -83,3 +85,34 @@ def test_a_node_that_refuses_to_start_exits_2(capfd):
 
     assert run_node(refuse, [], context=rclpy.Context(), name="refusing") == EXIT_REFUSED
     assert "refusing: refusing to start: parameter 'gain': must be positive" in capfd.readouterr().err
+
+
+class SignallingNode(Node):
+    """A callback that receives SIGINT / SIGTERM half way, then keeps using rclpy."""
+
+    def __init__(self, signum: int, **kwargs) -> None:
+        super().__init__("signalling_test_node", **kwargs)
+        self.signum, self.ticks = signum, 0
+        self.pub = self.create_publisher(String, "/signal_test", 10)
+        self.create_timer(0.01, self._tick)
+
+    def _tick(self) -> None:
+        self.ticks += 1
+        os.kill(os.getpid(), self.signum)  # the handler runs in this thread, inside this callback
+        for _ in range(20):
+            self.pub.publish(String(data="after the signal"))
+        raise RuntimeError("a late error of the stopping context")  # swallowed: the stop has begun
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_during_a_callback_stops_quietly_and_restores_the_handlers(signum, capfd):
+    before = signal.getsignal(signum)
+    context = rclpy.Context()
+    nodes = []
+    code = run_node(lambda context: nodes.append(SignallingNode(signum, context=context)) or nodes[0], [],
+                    context=context, name="signalling")
+    assert code == EXIT_STOPPED and nodes[0].ticks == 1
+    assert not context.ok()
+    assert signal.getsignal(signum) is before  # the process's own handlers are back
+    out = capfd.readouterr()
+    assert "Traceback" not in out.err + out.out and "Error" not in out.err + out.out

@@ -1,10 +1,13 @@
 """The one node ``main``: init, spin, and a clean stop on SIGINT, SIGTERM or a context shutdown.
 
-rclpy's signal handlers turn SIGINT and SIGTERM into a shutdown of the context (they do not raise
-in Python). A callback or a node thread that is running at that moment may then hit rclpy calls
-on a dead context: ``RCLError`` ("publisher's context is invalid"), ``InvalidHandle``,
-``ExternalShutdownException``. `quiet_shutdown` swallows exactly those, and only once the
-context is down; while it is up they stay errors. So a stop logs nothing alarming and exits 0,
+SIGINT and SIGTERM shut the context down. A callback or a node thread that is running at that
+moment may then hit rclpy calls on a dying context: ``RCLError`` ("publisher's context is
+invalid"), ``InvalidHandle``, ``ExternalShutdownException``, or pybind11 conversion errors half
+way through the shutdown, while ``context.ok()`` still says True. So `run_node` handles the two
+signals itself (in place of rclpy's handlers): the handler first marks the context as stopping,
+then shuts it down from another thread (never from inside the interrupted code, which may hold
+rclpy's locks). `quiet_shutdown` and the spin loop swallow errors only once the context is
+stopping or down; while it runs they stay errors. So a stop logs nothing alarming and exits 0,
 and a callback that fails in a running node is logged (throttled) without stopping the node.
 
 Exit codes of `run_node`: 0 after a stop, 2 when the node refuses to start (an invalid
@@ -12,7 +15,9 @@ parameter, a missing file: the message goes to stderr).
 """
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -23,6 +28,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 #: what rclpy raises when it is used after its context shut down
 SHUTDOWN_ERRORS: tuple[type[BaseException], ...] = (ExternalShutdownException, _rclpy.RCLError, InvalidHandle)
@@ -42,8 +48,39 @@ def quiet_shutdown(context: Context) -> Iterator[None]:
     try:
         yield
     except (*SHUTDOWN_ERRORS, KeyboardInterrupt):
-        if context.ok():
+        if running(context):
             raise
+
+
+_STOPPING: set[int] = set()  # id() of the contexts whose stop has begun (a signal arrived)
+
+
+def running(context: Context) -> bool:
+    """True while ``context`` is up and no stop has begun."""
+    return context.ok() and id(context) not in _STOPPING
+
+
+def _handle_stop_signals(context: Context) -> Callable[[], None]:
+    """Install the SIGINT / SIGTERM handlers that stop ``context``; returns what restores the old ones.
+
+    Only the main thread may handle signals: elsewhere nothing is installed (the caller stops the
+    context itself).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def stop(_signum: int, _frame: object) -> None:
+        _STOPPING.add(id(context))
+        threading.Thread(target=context.try_shutdown, name="node-stop", daemon=True).start()
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore() -> None:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        _STOPPING.discard(id(context))
+
+    return restore
 
 
 def run_node(make_node: Callable[..., Node], args: list[str] | None = None, *,
@@ -62,17 +99,25 @@ def run_node(make_node: Callable[..., Node], args: list[str] | None = None, *,
     """
     label = name or Path(sys.argv[0]).name
     context = context if context is not None else rclpy.get_default_context()
-    rclpy.init(args=args, context=context)
+    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    restore_signals = _handle_stop_signals(context)
+    try:
+        return _run(make_node, context, label)
+    finally:
+        restore_signals()
+
+
+def _run(make_node: Callable[..., Node], context: Context, label: str) -> int:
     try:
         node = make_node(context=context)
     except (ValueError, OSError) as exc:
-        if not context.ok():  # stopped while starting
+        if not running(context):  # stopped while starting
             return EXIT_STOPPED
         print(f"{label}: refusing to start: {exc}", file=sys.stderr)
         context.try_shutdown()
         return EXIT_REFUSED
     except (*SHUTDOWN_ERRORS, KeyboardInterrupt):
-        if context.ok():
+        if running(context):
             raise
         return EXIT_STOPPED
     executor = SingleThreadedExecutor(context=context)
@@ -87,13 +132,13 @@ def run_node(make_node: Callable[..., Node], args: list[str] | None = None, *,
 
 
 def _spin(node: Node, executor: SingleThreadedExecutor, context: Context) -> None:
-    while context.ok():
+    while running(context):
         try:
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         except KeyboardInterrupt:
             return
         except Exception as exc:  # noqa: BLE001 - a failing callback must not stop the node
-            if not context.ok():
+            if not running(context):
                 return
             node.get_logger().error(f"callback failed: {exc!r}", throttle_duration_sec=ERROR_THROTTLE_S)
 
