@@ -30,6 +30,7 @@ from us_common.geometry import Pose
 
 from ..conditionable import ConditionableModel
 from .dims import ModelLayout, motion_to_pose, pose_to_motion
+from .motion_view import OBSERVED_MOTION_NAMES, observing_motion
 from .elevation import ElevationProbe, ElevationProbeConfig, ProbeStage
 from .phase import PhaseConfig, PhaseTracker
 from .scan_machine import Features, MachineConfig, Plan, ScanMachine, pose_rows
@@ -44,8 +45,11 @@ class NavigatorConfig:
         phase: online phase / duration tracking.
         explore: the exploratory elevation motion.
         explore_elevation: False skips the exploration (side +1: the canonical model as is).
+        condition_on_motion: condition on the executed probe motion as well as on the features
+            (`motion_view`); False: on the features only (the paper's reading).
         relative_noise: observation-noise variance of each feature = this x its variance over the
             demonstrations (perception noise and the model's own misfit).
+        relative_motion_noise: the same for the executed-motion dims.
         lookahead_s: the target is this far ahead (path time) on the predicted path.
         path_points: points of the published predicted path.
         lag_slowdown_m: the path clock slows from full speed when the probe lags the predicted
@@ -60,7 +64,9 @@ class NavigatorConfig:
     phase: PhaseConfig = PhaseConfig()
     explore: ElevationProbeConfig = ElevationProbeConfig()
     explore_elevation: bool = True
+    condition_on_motion: bool = True
     relative_noise: float = 1e-2
+    relative_motion_noise: float = 1e-1
     lookahead_s: float = 0.3
     path_points: int = 50
     lag_slowdown_m: tuple[float, float] = (0.002, 0.005)
@@ -108,11 +114,13 @@ class PrompNavigator(ScanMachine):
                  noise: np.ndarray | None = None) -> None:
         super().__init__(config.machine)
         self.config = config
-        self.model = model.prior()
-        self.layout = ModelLayout.of(self.model.dim_names, self.model.observed_dims)
+        self.layout = ModelLayout.of(model.dim_names, model.observed_dims)
+        self.model = observing_motion(model) if config.condition_on_motion else model.prior()
+        self._observed_motion = np.array([model.dim_names.index(n) for n in OBSERVED_MOTION_NAMES])
         observed = np.asarray(self.model.observed_dims)
-        self.noise = (config.relative_noise * self.model.dim_variance[observed] if noise is None
-                      else np.asarray(noise, dtype=float))
+        relative = np.where(np.isin(observed, self._observed_motion), config.relative_motion_noise,
+                            config.relative_noise)
+        self.noise = relative * self.model.dim_variance[observed] if noise is None else np.asarray(noise, float)
         self._grid = np.linspace(0.0, 1.0, config.path_points)
         self._scan: _Scan | None = None
 
@@ -166,6 +174,12 @@ class PrompNavigator(ScanMachine):
         if new_image:
             confidence = self._confidence.moment_normalised
             values = np.array([features.area_m2, features.centroid_lateral_m, features.centroid_depth_m, confidence])
+            if self.config.condition_on_motion:  # executed motion in the (canonical) model's frame
+                motion = np.zeros(len(self.layout.mirror_sign))
+                motion[self.layout.motion] = executed
+                if scan.side < 0:
+                    motion *= self.layout.mirror_sign
+                values = np.concatenate([values, motion[self._observed_motion]])
             began = time.perf_counter()
             if tracker.add(scan.path_t, values):
                 scan.compute_s = time.perf_counter() - began
