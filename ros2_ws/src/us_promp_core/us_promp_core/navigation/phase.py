@@ -93,7 +93,7 @@ class PhaseTracker:
         Returns:
             False if the observation was skipped (too close to the previous one), else True.
         """
-        if self._times and t - self._times[-1] < self.config.min_spacing_s:
+        if self._times and t - self._times[-1] < self.config.min_spacing_s - 1e-6:  # 1 us: clock rounding
             return False
         if self._times and t <= self._times[-1]:
             return False

@@ -1,0 +1,126 @@
+"""The shared scan state machine: start / stop, timeout, fault, lost, stale hold, contact restoring, rate limits."""
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from us_common.geometry import Pose
+from us_promp_core.navigation import (Confidence, FailReason, Features, MachineConfig, ProbeState, ScanMachine,
+                                      ScanState)
+from us_promp_core.navigation.scan_machine import Plan
+
+GOOD = (0.4, 0.1)  # mean confidence, moment_normalised
+
+
+class Ahead(ScanMachine):
+    """A method that always wants to be 10 mm further along probe x; centred when told."""
+
+    def __init__(self, config: MachineConfig = MachineConfig()) -> None:
+        super().__init__(config)
+        self.centred = False
+
+    def _begin(self, now, start):
+        self.start_pose = start
+
+    def _plan(self, now, dt, features, probe, new_image):
+        goal = Pose(probe.position + probe.rotation[:, 0] * 0.01, probe.rotation)
+        return Plan(goal, np.zeros((0, 7)), "ahead", done=self.centred)
+
+
+def feed(machine: ScanMachine, t: float, pose: Pose, visible: bool = True, confidence=GOOD, stamp=None):
+    stamp = t if stamp is None else stamp
+    machine.observe_features(Features(stamp, 1e-4, 0.0, 0.02, visible))
+    machine.observe_confidence(Confidence(stamp, confidence[1], confidence[0]))
+    machine.observe_probe(ProbeState(t, pose))
+    return machine.step(t)
+
+
+def started(config: MachineConfig = MachineConfig()) -> tuple[Ahead, Pose]:
+    machine = Ahead(config)
+    pose = Pose(np.zeros(3), np.eye(3))
+    assert machine.start(0.0) == "no probe pose yet"
+    machine.observe_probe(ProbeState(0.0, pose))
+    assert machine.start(0.0) is None
+    assert machine.start(0.0) == "already scanning"
+    for k in range(6):  # the quality gate learns its reference from the first good images
+        feed(machine, 0.01 * k, pose)
+    return machine, pose
+
+
+def test_idle_until_started_and_centred_when_the_method_says_so():
+    machine = Ahead()
+    out = machine.step(0.0)
+    assert out.state is ScanState.IDLE and out.target is None
+    machine, pose = started()
+    assert machine.step(0.06).state is ScanState.SCANNING
+    machine.centred = True
+    out = feed(machine, 0.1, pose)
+    assert out.state is ScanState.CENTRED and out.reason is FailReason.NONE
+    assert ("centred", "true") in out.status_values()
+
+
+def test_the_target_moves_at_most_the_speed_limit_and_stays_near_the_probe():
+    config = MachineConfig(max_speed_mps=0.01, max_lead_m=0.004)
+    machine, pose = started(config)
+    before = machine.step(0.06).target.position
+    after = feed(machine, 0.16, pose).target.position
+    assert np.linalg.norm(after - before) <= 0.01 * 0.1 + 1e-12
+    for k in range(30):  # the probe never moves: the target stops max_lead ahead
+        out = feed(machine, 0.2 + 0.1 * k, pose)
+    assert np.linalg.norm(out.target.position[:2]) == pytest.approx(0.004)
+
+
+@pytest.mark.parametrize("reason, act", [
+    (FailReason.FAULT, lambda m, p, t: (m.observe_fault("force_limit"), feed(m, t, p))[1]),
+    (FailReason.TIMEOUT, lambda m, p, t: feed(m, t + 61.0, p)),
+    (FailReason.LOST, lambda m, p, t: [feed(m, t + 0.1 * k, p, visible=False) for k in range(12)][-1]),
+])
+def test_failures(reason, act):
+    machine, pose = started()
+    out = act(machine, pose, 0.1)
+    assert out.state is ScanState.FAILED and out.reason is reason
+
+
+def test_stop_fails_the_scan_and_reset_goes_idle():
+    machine, pose = started()
+    machine.stop(0.2)
+    out = machine.step(0.2)
+    assert out.state is ScanState.FAILED and out.reason is FailReason.STOPPED
+    machine.reset()
+    assert machine.step(0.3).state is ScanState.IDLE
+
+
+def test_stale_perception_holds_the_target():
+    machine, pose = started()
+    moving = feed(machine, 0.1, pose).target.position
+    held = [feed(machine, 0.5 + 0.1 * k, pose, stamp=0.1).target.position for k in range(5)]  # features 0.4 s old
+    for position in held:
+        np.testing.assert_array_equal(position, moving)
+    assert "holding" in feed(machine, 1.0, pose, stamp=0.1).detail
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_a_poor_image_holds_and_tilts_the_lost_side_into_the_tissue(side):
+    machine, pose = started(MachineConfig(restore_tilt_rate_radps=0.1, max_restore_tilt_rad=0.05))
+    feed(machine, 0.1, pose)
+    mean, moment = GOOD
+    ratio = moment / mean * (1.0 + 0.3 * -side)  # lost on the left: the confidence mass moves right
+    poor = (0.5 * mean, 0.5 * mean * ratio)
+    for k in range(20):
+        out = feed(machine, 0.2 + 0.1 * k, pose, confidence=poor)
+    assert out.state is ScanState.SCANNING and out.detail.startswith("restoring contact")
+    assert np.linalg.norm(out.target.position[:2]) < 2e-3  # held, not moved on
+    tilt = Rotation.from_matrix(out.target.rotation).as_rotvec()
+    assert tilt[1] == pytest.approx(-side * 0.05, abs=1e-6)  # about y, the bounded angle
+    # the lost side's end of the array goes down (+z, into the tissue)
+    end = out.target.rotation @ np.array([side * 0.02, 0.0, 0.0])
+    assert end[2] > 0
+    out = feed(machine, 2.5, pose)  # good again: goes on
+    assert out.detail == "ahead"
+
+
+def test_config_is_checked():
+    with pytest.raises(ValueError):
+        MachineConfig(timeout_s=0.0)
+    assert math.isclose(MachineConfig().quality.max_age_s, 0.2)
