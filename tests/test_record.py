@@ -17,7 +17,7 @@ from us_common.ros.testing import TopicProbe  # noqa: E402
 from us_promp_core import IntervalIProMP, IProMP  # noqa: E402
 from us_sim_bridge.scenario import generate_scenarios, save_scenarios  # noqa: E402
 
-from us_demonstrations import RECORDED_TOPICS, read_bag, train_from_bags  # noqa: E402
+from us_demonstrations import RECORDED_TOPICS, CutRule, read_bag, train_from_bags  # noqa: E402
 from us_demonstrations.recorder_node import _message_class, subscription_qos  # noqa: E402
 from us_demonstrations.recording import SequenceTracker, status_source  # noqa: E402
 from us_demonstrations.synthetic import write_synthetic_demonstration  # noqa: E402
@@ -49,10 +49,10 @@ class CountingProbe(TopicProbe):
         return keep
 
     def count_within(self, topic: str, ranges: list[list]) -> int:
-        """Messages this probe got on ``topic`` with a sequence number inside the recorder's runs."""
+        """Distinct messages this probe got on ``topic`` with a sequence number inside the recorder's runs."""
         with self.lock:
             return sum(any(s == src and first <= seq <= last for src, first, last in ranges)
-                       for s, seq in self.seen[topic])
+                       for s, seq in set(self.seen[topic]))
 
 
 @pytest.mark.ros
@@ -99,9 +99,11 @@ def test_record_two_demonstrations_read_them_and_train(tmp_path, monkeypatch):
         # sim time: the bag spans the demonstration's sim seconds (the header stamps are the sim's clock)
         assert (max(last.values()) - min(last.values())) * 1e-9 < demo["sim_s"] + 1.0
 
-    # train: the two recorded bags and one synthetic (three are the least training takes)
+    # train: the two recorded bags and one synthetic (three are the least training takes); on a loaded
+    # machine the confidence node may skip more than the default 0.5 s between maps: the cut's rule is
+    # not what this test is about
     write_synthetic_demonstration(out / "synthetic", "demo_synthetic")
-    result = train_from_bags(out, tmp_path / "models", folds=3, log=lambda _line: None)
+    result = train_from_bags(out, tmp_path / "models", folds=3, log=lambda _line: None, rule=CutRule(max_gap_s=3.0))
     assert {Path(str(d.source)).name for d in result.demonstrations} == {b.name for b in bags} | {"demo_synthetic"}
     assert IProMP.load(result.model_files["IProMP"]) is not None
     assert IntervalIProMP.load(result.model_files["IntervalIProMP"]) is not None

@@ -74,7 +74,8 @@ class RecorderProbe(TopicProbe):
         return self.call(self.node.create_client(Trigger, name), Trigger.Request())
 
     def set(self, **values) -> None:
-        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                    for k, v in values.items()])
         results = self.call(self.node.create_client(SetParameters, "/recorder/set_parameters"), request).results
         assert all(r.successful for r in results), [r.reason for r in results]
 

@@ -41,9 +41,12 @@ class Demonstrator:
         self.tail_ns = int(tail_s * 1e9)
         self.sim_ns = 0
         self.clinician: dict[str, str] = {}
+        self.recorder: dict[str, str] = {}
         self.seen: set[str] = set()
         self.client.watch(Clock, "/clock", qos.CLOCK, self._on_clock)
         self.client.watch(DiagnosticStatus, "/scan/status", qos.RELIABLE, self._on_status)
+        self.client.watch(DiagnosticStatus, "/recorder/status", qos.RELIABLE,
+                          lambda m: setattr(self, "recorder", {kv.key: kv.value for kv in m.values}))
         for topic in ("/us/features", "/us/confidence_moment"):
             self.client.watch(Float32MultiArray, topic, qos.RELIABLE, lambda _m, t=topic: self.seen.add(t))
 
@@ -91,8 +94,11 @@ class Demonstrator:
             outcome, reason = self._guide(scenario, wall0, on_state)
         else:
             outcome, reason = "failed", f"the clinician did not start: {message}"
-        self._wait_sim(self.sim_ns + self.tail_ns)
+        end_ns = self.sim_ns + self.tail_ns
+        self._wait_sim(end_ns)
         on_state("saving")
+        self.client.wait(lambda: int(self.recorder.get("written_until_ns", 0)) >= end_ns,
+                         "the recorder to take everything up to the end", SERVICE_TIMEOUT_S)
         ok, message = c.trigger("/recorder/stop", t)
         if not ok:
             raise GraphError(f"/recorder/stop failed: {message}")

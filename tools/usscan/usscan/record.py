@@ -11,7 +11,8 @@ for each scenario of the file:
    /sim/scenario);
 3. ``/clinician/start``: the clinician hand-guides the probe until its /scan/status says centred
    or failed (or ``--timeout`` s of wall time pass);
-4. ``--tail`` s of sim time later ``/recorder/stop`` completes ``DIR/<bag>``.
+4. ``--tail`` s of sim time later, once the recorder has written messages up to that time (its
+   ~/status ``written_until_ns``), ``/recorder/stop`` completes ``DIR/<bag>``.
 
 At the end it prints a table (outcome, sim and wall time, real-time factor, bag size, messages
 published vs recorded) and writes it to ``DIR/recording.json``. Exit code 0 when every

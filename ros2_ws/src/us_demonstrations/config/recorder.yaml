@@ -11,5 +11,5 @@
     scenario_index: -1                # dynamic; -1 = none
     scenario_name: ""                 # dynamic; ~/start waits until /sim/scenario names it
     recorded_by: recorder_node        # dynamic
-    queue_depth: 1000                 # keep-last depth of the non-latched subscriptions
-    status_rate_hz: 1.0               # ~/status
+    queue_depth: 10000                # keep-last depth of the non-latched subscriptions (a busy recorder's backlog)
+    status_rate_hz: 5.0               # ~/status (wall time)

@@ -50,6 +50,7 @@ def test_a_recording_writes_latched_first_then_the_queue_and_counts(tmp_path):
     rec.offer("/not/recorded", b"x", 5_000, 1)
     assert rec.counts() == {"/scan/status": 3, "/sim/scenario": 1}
     summary = rec.close()
+    assert rec.written_until_ns == 2_004  # the newest log time written
     assert summary.path == tmp_path / "demo" and summary.errors == ()
     assert summary.recorded == {"/sim/scenario": 1, "/scan/status": 3}
     assert summary.published == {"/sim/scenario": 1, "/scan/status": 4} and summary.lost == {"/scan/status": 1}

@@ -19,7 +19,9 @@ Services (std_srvs/Trigger):
     (`recording.RecordingSummary`). The counts also go into the bag's metadata
     (``recorder.recorded``, ``recorder.published``, ``recorder.lost``).
 Publishes ~/status (diagnostic_msgs/DiagnosticStatus, reliable: state idle | recording, bag,
-messages so far as JSON) at ``status_rate_hz`` of wall time and on every start / stop.
+messages so far as JSON, ``written_until_ns`` = the newest log time written: a recorder behind
+its inputs has not yet taken what was published up to the graph's now, so whoever stops it waits
+for this to pass the end) at ``status_rate_hz`` of wall time and on every start / stop.
 Times: the receive time is the node clock (sim time with ``use_sim_time: true``, as in
 config/recorder.yaml); stamped messages are logged at their header stamp (`BagWriter`).
 """
@@ -59,9 +61,10 @@ SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("scenario_name", "", "the scenario the next bag is of: ~/start waits until /sim/scenario names it; "
                   "'' = whatever /sim/scenario holds (or none)", dynamic=True),
     ParameterSpec("recorded_by", "recorder_node", "the bag metadata's recorded_by", dynamic=True),
-    ParameterSpec("queue_depth", 1000, "subscription queue depth (keep last) of the non-latched topics", "", 10,
-                  100_000),
-    ParameterSpec("status_rate_hz", 1.0, "rate of ~/status", "Hz", 0.1, 50.0),
+    ParameterSpec("queue_depth", 10000, "subscription queue depth (keep last) of the non-latched topics: the "
+                  "backlog a busy recorder may build without losing messages (40 s of a 250 Hz topic)", "", 10,
+                  1_000_000),
+    ParameterSpec("status_rate_hz", 5.0, "rate of ~/status (wall time)", "Hz", 0.1, 50.0),
 )
 
 
@@ -212,7 +215,8 @@ class RecorderNode(Node):
         recording = self.recording
         values = [("state", "recording" if recording else "idle")]
         if recording is not None:
-            values += [("bag", str(recording.writer.path)), ("messages", json.dumps(recording.counts()))]
+            values += [("bag", str(recording.writer.path)), ("messages", json.dumps(recording.counts())),
+                       ("written_until_ns", str(recording.written_until_ns))]
         elif self.last_summary is not None:
             values += [("last_bag", str(self.last_summary.path)), ("last_lost", json.dumps(self.last_summary.lost))]
         values.append(("scenario", self._scenario_name))

@@ -143,6 +143,7 @@ class Recording:
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._topics = set(writer.counts)
+        self._newest_ns = 0
 
     @property
     def topics(self) -> set[str]:
@@ -173,9 +174,14 @@ class Recording:
             received = self._tracker.received()
         return {t: received.get(t, 0) + (t in self._latched) for t in sorted(self._topics)}
 
+    @property
+    def written_until_ns(self) -> int:
+        """The newest log time written so far (ns; 0 before the first message)."""
+        return self._newest_ns
+
     def _write(self, topic: str, data: bytes, receive_ns: int) -> None:
         try:
-            self.writer.write_serialized(topic, data, receive_ns)
+            self._newest_ns = max(self._newest_ns, self.writer.write_serialized(topic, data, receive_ns))
         except ValueError as exc:
             self._errors.append(f"{topic}: {exc}")
 
