@@ -170,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _prioritise(graph: Graph, label: str) -> None:
     """Run one node's process (every thread) at ``RECORDER_NICE``: on a loaded machine a starved
-    recorder loses messages (a reliable publisher keeps only its last 10). Needs the right to raise
+    recorder falls behind its inputs and, past its queues, loses messages. Needs the right to raise
     a priority (root, CAP_SYS_NICE); without it the node runs as it is, with a note."""
     node = next(n for n in graph.nodes if n.spec.label == label)
     try:
