@@ -205,7 +205,7 @@ class Trial:
     path_length_mm: float
     force_limit_hit: bool
     side: float = 0.0
-    latency_p95_ms: float = 0.0
+    compute_p95_ms: float = 0.0  # the navigator's conditioning time per image, 95th percentile (wall)
     record: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     def summary(self) -> dict:
@@ -287,9 +287,9 @@ class ClosedLoop:
                 navigator.observe_confidence(Confidence(stamp, confidence[1], confidence[2]))
                 if started is not None:
                     last_nav = navigator.step(t)
-                    latency = last_nav.diagnostics.get("latency_s")
-                    if latency is not None:
-                        latencies.append(latency)
+                    compute = last_nav.diagnostics.get("compute_s")
+                    if compute is not None:
+                        latencies.append(compute)
             if started is None and t >= cfg.settle_s:
                 controller.set_mode("tracking")
                 why = navigator.start(t)
@@ -360,3 +360,21 @@ def make_navigator(method: str, models: dict, config: NavigatorConfig = Navigato
 def success_rate(trials: list[Trial]) -> float:
     """The fraction of successful trials."""
     return float(np.mean([t.success for t in trials])) if trials else math.nan
+
+
+def mirrored(scenario: Scenario) -> Scenario:
+    """The scenario with its seroma reflected through the start image plane (same images, opposite elevation).
+
+    Raises:
+        ValueError: the mirrored seroma does not fit the breast (it reaches below the base).
+    """
+    phantom = scenario.phantom()
+    start = phantom.probe_pose(scenario.probe_start.polar_rad, scenario.probe_start.azimuth_rad,
+                               scenario.probe_start.roll_rad)
+    normal = start.rotation[:, 1]  # the image plane's normal; the plane holds the breast centre
+    centre = np.asarray(scenario.seroma_center_m)
+    reflected = centre - 2.0 * float(centre @ normal) * normal
+    Phantom(phantom.base_center_world, phantom.yaw_rad, phantom.radius_m, reflected, phantom.seroma_radius_m)
+    return Scenario(f"{scenario.name}_mirrored", scenario.breast_center_xy_m, scenario.breast_yaw_rad,
+                    scenario.breast_radius_m, tuple(float(v) for v in reflected), scenario.seroma_radius_m,
+                    scenario.probe_start)
