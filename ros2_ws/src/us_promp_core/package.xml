@@ -10,6 +10,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-threadpoolctl</exec_depend>
+  <exec_depend>us_common</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
