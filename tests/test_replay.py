@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosbags.highlevel import AnyReader  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
@@ -21,8 +22,11 @@ from us_common.ros.testing import TopicProbe  # noqa: E402
 from usscan.graph_client import GraphClient  # noqa: E402
 from usscan.orchestrator import Graph, NodeSpec  # noqa: E402
 
+from us_perception.features import mask_features  # noqa: E402
+
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 FRAMES = 25  # recorded feature messages
+SPACING_M = (0.055 / 256, 0.040 / 256)  # segmentation.yaml: row (depth), column (lateral)
 REPLAY_TIMEOUT_S = 180.0
 
 
@@ -53,9 +57,12 @@ def image_bag(tmp_path_factory, domain) -> Path:
         features = []
         client.watch(Float32MultiArray, "/us/features", qos.RELIABLE, features.append)
         client.wait(lambda: features, "/us/features from the segmentation node", 120.0)
+        status: dict[str, str] = {}
+        client.watch(DiagnosticStatus, "/recorder/status", qos.RELIABLE,
+                     lambda m: status.update({kv.key: kv.value for kv in m.values}))
         client.wait(lambda: client.trigger("/recorder/start", 60.0)[0], "the recorder to start", 60.0)
-        start = len(features)
-        client.wait(lambda: len(features) >= start + FRAMES, f"{FRAMES} frames", 120.0)
+        client.wait(lambda: json.loads(status.get("messages", "{}")).get("/us/features", 0) >= FRAMES,
+                    f"{FRAMES} frames recorded", 120.0)
         ok, message = client.trigger("/recorder/stop", 60.0)
     assert ok, message
     summary = json.loads(message)
@@ -71,14 +78,35 @@ def _bag_streams(bag: Path) -> dict[str, list]:
     return streams
 
 
+def _recorded_features_by_image(images: list, masks: list, features: list) -> dict[int, np.ndarray]:
+    """Image index -> the recorded /us/features of that image. A features message belongs to the mask
+    (stamped as its image) whose own features it is: the node publishes both from one segmentation."""
+    image_index = {(m.header.stamp.sec, m.header.stamp.nanosec): i for i, (_, m) in enumerate(images)}
+    from_masks = []
+    for _, m in masks:
+        f = mask_features(np.frombuffer(bytes(m.data), np.uint8).reshape(m.height, m.width) > 0, SPACING_M)
+        from_masks.append((image_index.get((m.header.stamp.sec, m.header.stamp.nanosec)),
+                           np.array([f.area_m2, f.centroid_lateral_m, f.centroid_depth_m, float(f.visible)])))
+    out: dict[int, np.ndarray] = {}
+    j = 0
+    for _, f in features:
+        values = np.asarray(f.data, np.float32)
+        for k in range(j, min(j + 3, len(from_masks))):
+            index, expected = from_masks[k]
+            if np.allclose(values, expected, rtol=1e-5, atol=1e-12):
+                if index is not None:
+                    out[index] = values
+                j = k + 1
+                break
+    return out
+
+
 def test_replayed_images_reproduce_the_recorded_features(image_bag, tmp_path):
     streams = _bag_streams(image_bag)
     images, masks, features = streams["/us/image"], streams["/us/mask"], streams["/us/features"]
-    assert len(masks) == len(features) >= FRAMES  # the node publishes one mask and one features per frame
-    image_index = {(m.header.stamp.sec, m.header.stamp.nanosec): i for i, (_, m) in enumerate(images)}
-    recorded = {image_index[key]: np.asarray(f.data, np.float32) for (_, m), (_, f) in zip(masks, features)
-                if (key := (m.header.stamp.sec, m.header.stamp.nanosec)) in image_index}
-    assert len(recorded) >= len(masks) - 2  # the first masks may be of images from before the start
+    assert len(features) >= FRAMES
+    recorded = _recorded_features_by_image(images, masks, features)
+    assert len(recorded) >= len(features) - 2  # at the edges a frame's mask or image may be outside the bag
 
     spec = NodeSpec("us_perception", "segmentation_node", params_files=["config/segmentation.yaml"])
     with Graph([spec], tmp_path / "logs") as graph, TopicProbe("replay_test_probe", background=True) as probe:
