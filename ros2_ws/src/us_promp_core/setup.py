@@ -1,4 +1,6 @@
-"""ament_python build of us_promp_core: a ROS-free library (no nodes, no executables, no config)."""
+"""ament_python build of us_promp_core: the ROS-free library and the ``promp_navigator`` node (lib/us_promp_core)."""
+from glob import glob
+
 from setuptools import find_packages, setup
 
 PACKAGE = "us_promp_core"
@@ -10,9 +12,12 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
+        ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
-    description="Interval interaction ProMP core (ROS-free): fit, condition, predict, phase estimation, model files",
+    description="Interval interaction ProMP core (ROS-free): fit, condition, predict, phase estimation, model files, "
+                "navigation; the promp_navigator node",
     license="Apache-2.0",
+    entry_points={"console_scripts": ["promp_navigator = us_promp_core.navigator_node:main"]},
 )

@@ -1,0 +1,339 @@
+"""``promp_navigator``: the thin rclpy wrapper around the navigation cores (`us_promp_core.navigation`).
+
+Runs one `PrompNavigator` (iProMP / interval iProMP, from a model file of either class) or the
+`VisualServo` baseline, by the ``method`` parameter; every decision is the core's
+(docs/navigation.md). The node converts messages, owns the parameters, switches the admittance
+controller's mode and republishes the target often enough for the controller's watchdog.
+
+Subscribes: ``/us/features`` (std_msgs/Float32MultiArray, labelled area_m2, centroid_lateral_m,
+centroid_depth_m, visible), ``/us/confidence_moment`` (labelled moment, moment_normalised,
+mean_confidence), ``/probe/pose`` (geometry_msgs/PoseStamped, ``world``, newest only),
+``/scan/status`` (the controller's fault, by ``controller_status_name``), ``/us/mask`` (only its
+header: the stamp of the image the next features come from, for the latency).
+Publishes: ``/scan/target_pose`` (geometry_msgs/PoseStamped, ``world``) at each new image and every
+``1 / publish_rate_hz`` s of the node clock (sim time in simulation) while the core has a target;
+``/scan/predicted_path`` (nav_msgs/Path, ``world``) and ``/scan/alpha`` (Float32MultiArray labelled
+with the model's dim names; empty for the iProMP and the servo) at each new image;
+``/scan/status`` (diagnostic_msgs/DiagnosticStatus: name = the node name, message = the state,
+values = the core's `NavigatorOutput.status_values` (state, reason, stage, centred, detail,
+latency_s, compute_s, phase, side, ...) plus method, image_latency_s (the stamp of the image to the
+publication of the target conditioned on it, node clock), image_stamp_s) with every target.
+Services: ``/scan/start``, ``/scan/stop`` (std_srvs/Trigger): start a scan from the current probe pose
+(the controller is switched to tracking), stop it (failed: stopped); the controller goes to hold
+when a scan ends; ``~/reset`` (std_srvs/Trigger): back to idle, no target. ``method`` and
+``model_path`` may change while no scan runs (the core is rebuilt).
+Bad messages (labels that do not match, NaN, a zero quaternion) are logged (throttled) and
+ignored; the node never dies of an input.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image
+from std_msgs.msg import Float32MultiArray
+from std_srvs.srv import Trigger
+
+from us_common.parameters import ParameterError, ParameterSpec
+from us_common.ros import qos
+from us_common.ros.conversions import fill_pose, labelled_array, pose_from_msg, set_stamp
+from us_common.ros.node_main import node_main, quiet_shutdown
+from us_common.ros.parameters import NodeParameters
+from us_promp_core import IntervalIProMP, IProMP, load_model
+from us_promp_core.navigation import (Confidence, Features, MachineConfig, NavigatorConfig, NavigatorOutput,
+                                      ProbeState, PrompNavigator, ScanMachine, ScanState, ServoConfig, VisualServo)
+
+NODE_NAME = "navigator"
+THROTTLE_S = 1.0
+WORLD_FRAMES = ("world", "panda_link0")
+METHODS = ("iprompt", "interval", "servo")
+MODEL_CLASS = {"iprompt": IProMP, "interval": IntervalIProMP}
+FEATURE_LABELS = ("area_m2", "centroid_lateral_m", "centroid_depth_m", "visible")
+MOMENT_LABELS = ("moment", "moment_normalised", "mean_confidence")
+NEWEST_RELIABLE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+
+SPECS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("method", "servo", "navigation method: iprompt or interval (the model file model_path) or "
+                  "servo (no model)", choices=METHODS, dynamic=True),
+    ParameterSpec("model_path", "", "model file (us_promp_core.load_model) of the iprompt / interval method",
+                  dynamic=True),
+    ParameterSpec("publish_rate_hz", 20.0, "rate of /scan/target_pose and /scan/status between images (node "
+                  "clock); at least 10: the admittance watchdog stops the arm after 0.2 s", "Hz", 10.0, 200.0),
+    ParameterSpec("timeout_s", 60.0, "a scan that has not centred after this long fails (timeout)", "s",
+                  1.0, 3600.0, dynamic=True),
+    ParameterSpec("controller_status_name", "admittance", "name of the controller's /scan/status messages"),
+    ParameterSpec("set_controller_mode", True, "switch the controller: tracking_service at the start of a scan, "
+                  "hold_service at its end"),
+    ParameterSpec("tracking_service", "/admittance/set_mode/tracking",
+                  "std_srvs/Trigger that makes the controller follow /scan/target_pose"),
+    ParameterSpec("hold_service", "/admittance/set_mode/hold", "std_srvs/Trigger that makes the controller hold"),
+)
+
+
+def labelled_values(msg: Float32MultiArray, names: Sequence[str]) -> list[float]:
+    """The values of ``names`` from a labelled Float32MultiArray (an unlabelled one in ``names``' order).
+
+    Raises:
+        ValueError: a name is missing, the labels do not match the values, or a value is not finite.
+    """
+    data = [float(v) for v in msg.data]
+    labels = msg.layout.dim[0].label.split(",") if msg.layout.dim and msg.layout.dim[0].label else []
+    if not labels:
+        if len(data) != len(names):
+            raise ValueError(f"unlabelled array of {len(data)} values, expected {len(names)} ({', '.join(names)})")
+        labels = list(names)
+    if len(labels) != len(data):
+        raise ValueError(f"{len(labels)} labels for {len(data)} values")
+    missing = [n for n in names if n not in labels]
+    if missing:
+        raise ValueError(f"no {', '.join(missing)} among the labels {labels}")
+    values = [data[labels.index(n)] for n in names]
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"non-finite values {values}")
+    return values
+
+
+def make_core(values: dict[str, Any]) -> ScanMachine:
+    """The navigation core the parameter values select.
+
+    Raises:
+        ParameterError: no model file for a learned method, a file that does not load, or a model
+            of the other class than ``method`` names.
+    """
+    method = values["method"]
+    machine = MachineConfig(timeout_s=values["timeout_s"])
+    if method == "servo":
+        return VisualServo(ServoConfig(machine=machine))
+    path = values["model_path"]
+    if not path:
+        raise ParameterError("model_path", f"method '{method}' needs a model file")
+    try:
+        model = load_model(path)
+    except (OSError, ValueError) as exc:
+        raise ParameterError("model_path", f"cannot load {path}: {exc}") from None
+    if type(model) is not MODEL_CLASS[method]:
+        raise ParameterError("model_path", f"{path} holds a {type(model).__name__}, method '{method}' needs a "
+                             f"{MODEL_CLASS[method].__name__}")
+    try:
+        return PrompNavigator(model, NavigatorConfig(machine=machine))
+    except ValueError as exc:
+        raise ParameterError("model_path", f"{path}: {exc}") from None
+
+
+class NavigatorNode(Node):
+    """Owns the core, the parameters, the subscriptions, the publishers and the mode switching."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.parameters = NodeParameters(self, SPECS, validate=self._validate, apply=self._apply)
+        values = self.parameters.values
+        self.core = make_core(values)
+        self.method = values["method"]
+        self._alpha_labels: tuple[str, ...] = self._dim_names()
+        self._last: NavigatorOutput | None = None
+        self._state = ScanState.IDLE
+        self._image_stamp: float | None = None  # the newest /us/mask stamp (s)
+        self._image_latency = float("nan")
+        self._used_image_stamp = float("nan")
+
+        self.target_pub = self.create_publisher(PoseStamped, "/scan/target_pose", qos.RELIABLE)
+        self.path_pub = self.create_publisher(Path, "/scan/predicted_path", qos.RELIABLE)
+        self.alpha_pub = self.create_publisher(Float32MultiArray, "/scan/alpha", qos.RELIABLE)
+        self.status_pub = self.create_publisher(DiagnosticStatus, "/scan/status", qos.RELIABLE)
+        self.create_subscription(Image, "/us/mask", self._on_mask, qos.SENSOR)
+        self.create_subscription(Float32MultiArray, "/us/features", self._on_features, qos.RELIABLE)
+        self.create_subscription(Float32MultiArray, "/us/confidence_moment", self._on_confidence, qos.RELIABLE)
+        self.create_subscription(PoseStamped, "/probe/pose", self._on_pose, NEWEST_RELIABLE)
+        self.create_subscription(DiagnosticStatus, "/scan/status", self._on_status, qos.RELIABLE)
+        self.create_service(Trigger, "/scan/start", self._on_start)
+        self.create_service(Trigger, "/scan/stop", self._on_stop)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.tracking_client = self.create_client(Trigger, values["tracking_service"])
+        self.hold_client = self.create_client(Trigger, values["hold_service"])
+        self.timer = self.create_timer(1.0 / values["publish_rate_hz"], self._on_timer)
+        self.get_logger().info(f"method {self.method}" + (f", model {values['model_path']}" if self.method != "servo"
+                                                          else "") +
+                               f"; target at {values['publish_rate_hz']:g} Hz")
+
+    # ------------------------------------------------------------------ parameters
+    def _validate(self, values: dict[str, Any]) -> None:
+        if getattr(self, "core", None) is None:
+            return  # start-up: the constructor builds the core (and reports what is wrong)
+        changing = values["method"] != self.parameters.values["method"] or \
+            values["model_path"] != self.parameters.values["model_path"]
+        if changing and self.core.state is ScanState.SCANNING:
+            raise ParameterError("method", "cannot change the method or the model while a scan runs (/scan/stop)")
+        if changing:
+            make_core(values)  # reads the file: refuses one that does not load
+
+    def _apply(self, changes: dict[str, Any]) -> None:
+        if {"method", "model_path", "timeout_s"} & set(changes):
+            self.core = make_core(self.parameters.values)
+            self.method = self.parameters.values["method"]
+            self._alpha_labels = self._dim_names()
+            self._last, self._state = None, ScanState.IDLE
+            self.get_logger().info(f"method -> {self.method} {self.parameters.values['model_path']}".rstrip())
+
+    def _dim_names(self) -> tuple[str, ...]:
+        model = getattr(self.core, "model", None)
+        return tuple(model.dim_names) if model is not None else ()
+
+    # ------------------------------------------------------------------ inputs
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _error(self, text: str) -> None:
+        self.get_logger().error(text, throttle_duration_sec=THROTTLE_S)
+
+    def _on_mask(self, msg: Image) -> None:
+        self._image_stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+    def _on_features(self, msg: Float32MultiArray) -> None:
+        try:
+            area, lateral, depth, visible = labelled_values(msg, FEATURE_LABELS)
+        except ValueError as exc:
+            self._error(f"ignored /us/features: {exc}")
+            return
+        now = self._now()
+        self.core.observe_features(Features(now, area, lateral, depth, visible > 0.5))
+        self._cycle(now, new_image=True, image_stamp=self._image_stamp)
+
+    def _on_confidence(self, msg: Float32MultiArray) -> None:
+        try:
+            _, normalised, mean = labelled_values(msg, MOMENT_LABELS)
+        except ValueError as exc:
+            self._error(f"ignored /us/confidence_moment: {exc}")
+            return
+        self.core.observe_confidence(Confidence(self._now(), normalised, mean))
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        if msg.header.frame_id not in WORLD_FRAMES:
+            self._error(f"ignored /probe/pose in frame '{msg.header.frame_id}', need 'world'")
+            return
+        try:
+            pose = pose_from_msg(msg.pose)
+        except ValueError as exc:
+            self._error(f"ignored /probe/pose: {exc}")
+            return
+        self.core.observe_probe(ProbeState(self._now(), pose))
+
+    def _on_status(self, msg: DiagnosticStatus) -> None:
+        if msg.name != self.parameters.values["controller_status_name"]:
+            return
+        values = {kv.key: kv.value for kv in msg.values}
+        self.core.observe_fault(values.get("fault", "none"))
+
+    # ------------------------------------------------------------------ services
+    def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        now = self._now()
+        why = self.core.start(now)
+        if why is not None:
+            response.success, response.message = False, f"not started: {why}"
+            return response
+        self._image_latency = float("nan")
+        self._cycle(now, new_image=False)
+        self._request_mode(self.tracking_client, "tracking")
+        response.success, response.message = True, f"scanning ({self.method})"
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        scanning = self.core.state is ScanState.SCANNING
+        self.core.stop(self._now())
+        self._cycle(self._now(), new_image=False)
+        response.success = True
+        response.message = "stopped" if scanning else f"no scan running ({self.core.state.value})"
+        return response
+
+    def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.core.state is ScanState.SCANNING:
+            self.core.stop(self._now())
+            self._request_mode(self.hold_client, "hold")
+        self.core.reset()
+        self._last, self._state = None, ScanState.IDLE
+        self._publish_status(self.core.step(self._now()))
+        response.success, response.message = True, "idle"
+        return response
+
+    def _request_mode(self, client, mode: str) -> None:
+        if not self.parameters.values["set_controller_mode"]:
+            return
+        if not client.service_is_ready():
+            self._error(f"the controller's {client.srv_name} is not available: it stays in its mode")
+            return
+        future = client.call_async(Trigger.Request())
+
+        def done(f) -> None:
+            result = f.result()
+            if result is None or not result.success:
+                self.get_logger().error(f"{client.srv_name} failed: {getattr(result, 'message', 'no answer')}")
+                if mode == "tracking":
+                    self.core.stop(self._now())
+
+        future.add_done_callback(done)
+
+    # ------------------------------------------------------------------ the cycle
+    def _on_timer(self) -> None:
+        self._cycle(self._now(), new_image=False)
+
+    def _cycle(self, now: float, new_image: bool, image_stamp: float | None = None) -> None:
+        """Step the core, publish what it decided, switch the controller to hold when a scan ends.
+
+        ``image_stamp``: the stamp (s) of the image whose features just came; the time from it to the
+        publication of the target is the image-to-target latency.
+        """
+        out = self.core.step(now)
+        self._last = out
+        with quiet_shutdown(self.context):
+            if out.target is not None:
+                msg = PoseStamped()
+                msg.header.frame_id = "world"
+                set_stamp(msg.header, self.get_clock().now().nanoseconds)
+                fill_pose(msg.pose, out.target)
+                self.target_pub.publish(msg)
+                if image_stamp is not None and out.state is ScanState.SCANNING:
+                    self._used_image_stamp = image_stamp
+                    self._image_latency = self._now() - image_stamp
+            if new_image and out.state is ScanState.SCANNING:
+                self._publish_path(out)
+                self.alpha_pub.publish(labelled_array(self._alpha_labels[:len(out.alpha)], out.alpha.tolist()))
+            self._publish_status(out)
+        if self._state is ScanState.SCANNING and out.state.final:
+            self.get_logger().info(f"scan ended: {out.state.value} ({out.reason.value}) {out.detail}")
+            self._request_mode(self.hold_client, "hold")
+        self._state = out.state
+
+    def _publish_path(self, out: NavigatorOutput) -> None:
+        path = Path()
+        path.header.frame_id = "world"
+        set_stamp(path.header, self.get_clock().now().nanoseconds)
+        for row in np.asarray(out.path, dtype=float):
+            pose = PoseStamped()
+            pose.header = path.header
+            p, q = pose.pose.position, pose.pose.orientation
+            p.x, p.y, p.z = (float(v) for v in row[:3])
+            q.x, q.y, q.z, q.w = (float(v) for v in row[3:7])
+            path.poses.append(pose)
+        self.path_pub.publish(path)
+
+    def _publish_status(self, out: NavigatorOutput) -> None:
+        level = DiagnosticStatus.WARN if out.state is ScanState.FAILED else DiagnosticStatus.OK
+        values = out.status_values() + [("method", self.method), ("image_latency_s", f"{self._image_latency:.6g}"),
+                                        ("image_stamp_s", f"{self._used_image_stamp:.9f}")]
+        self.status_pub.publish(DiagnosticStatus(level=level, name=self.get_name(), message=out.state.value,
+                                                 hardware_id="navigator",
+                                                 values=[KeyValue(key=k, value=v) for k, v in values]))
+
+
+main = node_main(NavigatorNode, "promp_navigator")
+
+if __name__ == "__main__":
+    sys.exit(main())
