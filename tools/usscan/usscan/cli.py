@@ -52,6 +52,10 @@ COMMANDS: dict[str, Command] = {
     "replay": Command("usscan.replay", "publish a bag's messages back on their topics, with /clock from the bag",
                       netns="graph"),
     "train": Command("usscan.train", "train IProMP and IntervalIProMP from a folder of demonstration bags"),
+    "scan": Command("usscan.scan_cmd", "one autonomous scan of one placement (sim, perception, admittance, "
+                    "navigator), judged from the sim's ground truth", netns="private"),
+    "evaluate": Command("usscan.evaluate_cmd", "scan every placement of a scenario file with each method: results.json, "
+                        "Table I, report, plots", netns="private"),
     "echo": Command("usscan.echo", "print the messages of one topic of the running graph, one line each",
                     netns="graph"),
 }

@@ -1,0 +1,79 @@
+"""The scan graph (``usscan scan`` / ``usscan evaluate``): which nodes, with which parameters.
+
+sim + segmentation + confidence + admittance + navigator, each its own process (`orchestrator`),
+started once; the method and the model file are parameters of the navigator that change between
+trials (`session.ScanSession`). The sim runs at ``real_time_factor`` x real time (the margin that
+makes the outcome independent of the machine's speed: docs/navigation.md, "Running a scan").
+"""
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..orchestrator import Graph, NodeSpec
+
+if TYPE_CHECKING:
+    from .session import ScanSession
+
+METHODS = ("iprompt", "interval", "servo")
+METHOD_SETS = {"iprompt": ("iprompt",), "interval": ("interval",), "servo": ("servo",),
+               "both": ("iprompt", "interval"), "all": ("iprompt", "interval", "servo")}
+MODEL_FILES = {"iprompt": "iprompt.npz", "interval": "interval.npz"}  # as usscan train writes them
+REAL_TIME_FACTOR = 0.5
+NAVIGATOR = "navigator"
+
+
+def model_path(models_dir: Path | None, method: str) -> str:
+    """The model file of ``method`` in ``models_dir`` ('' for the servo).
+
+    Raises:
+        FileNotFoundError: a learned method and no such file (train it with ``usscan train``).
+    """
+    if method == "servo":
+        return ""
+    if models_dir is None:
+        raise FileNotFoundError(f"method '{method}' needs --models MODELDIR (written by `usscan train`)")
+    path = Path(models_dir) / MODEL_FILES[method]
+    if not path.is_file():
+        raise FileNotFoundError(f"no {MODEL_FILES[method]} in {models_dir} (write it with `usscan train --out "
+                                f"{models_dir}`)")
+    return str(path.resolve())
+
+
+def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR) -> list[NodeSpec]:
+    """The scan graph; the navigator starts with the servo (no model) and is set per trial."""
+    return [
+        NodeSpec("us_sim_bridge", "sim_node", params_files=["config/sim.yaml"],
+                 parameters={"scenario_file": str(scenario_file), "scenario_index": 0,
+                             "real_time_factor": real_time_factor}),
+        NodeSpec("us_perception", "segmentation_node", params_files=["config/segmentation.yaml"]),
+        NodeSpec("us_perception", "confidence_node", params_files=["config/confidence.yaml"]),
+        NodeSpec("us_admittance", "admittance_node", params_files=["config/admittance.yaml"]),
+        NodeSpec("us_promp_core", "promp_navigator", name=NAVIGATOR, params_files=["config/navigator.yaml"]),
+    ]
+
+
+@contextmanager
+def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: float = REAL_TIME_FACTOR,
+               wall_timeout_s: float = 600.0) -> Iterator[ScanSession]:
+    """Start the scan graph (registered as ``name`` so another terminal can join it), wait until it is
+    ready and yield a `ScanSession` on it; the graph stops on the way out.
+
+    Raises:
+        NodeDied: a node exited (at any wait of the session).
+        GraphError: the graph did not get ready in time.
+    """
+    from ..graphs import join_hint, registered
+    from .session import ScanSession
+
+    specs = graph_specs(scenario_file.resolve(), real_time_factor)
+    print(f"starting {len(specs)} nodes: {', '.join(s.label for s in specs)} (sim at {real_time_factor:g} x real "
+          f"time; logs in {log_dir})", file=sys.stderr)
+    with registered(name) as record, Graph(specs, log_dir) as graph:
+        print(join_hint(record.name), file=sys.stderr)
+        with ScanSession(graph.check, wall_timeout_s) as session:
+            session.wait_ready()
+            yield session

@@ -1,0 +1,271 @@
+"""Runs scans on a started scan graph (`graph.graph_specs`): reset to a placement, settle, scan, judge.
+
+The services and topics it uses are the nodes' own: ``/navigator/reset``, ``/navigator/set_parameters``
+(method, model_path), ``/scan/start``, ``/scan/stop``; ``/admittance/set_mode/hold``,
+``/admittance/reset``; ``/sim/set_parameters`` (scenario_index) + ``/sim/reset``. It watches ``/clock``,
+``/scan/status`` (navigator and controller), ``/probe/pose``, ``/ft/wrench``, ``/us/features``,
+``/scan/alpha`` and the ground truth ``/sim/ground_truth/seroma`` + ``/sim/ground_truth/mask``.
+
+One trial (`ScanSession.scan`):
+
+1. the navigator idles (``~/reset``) with the trial's method and model; the controller holds; the sim
+   loads the placement; the controller re-activates;
+2. it waits until the controller is active in contact with the set force reached (within
+   ``SETTLED_N``) and perception has answered images of the new placement;
+3. ``/scan/start``; the scan runs until the navigator's status is centred or failed, or 60 s of sim
+   time (plus a margin) pass (``/scan/stop``);
+4. the ground truth of the first image at or after the end is taken; `outcome.judge` decides.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Image
+from std_msgs.msg import Float32MultiArray
+from std_srvs.srv import Trigger
+
+from us_common.geometry import Pose
+from us_common.ros import qos
+
+from ..graph_client import GraphClient, GraphError
+from .graph import NAVIGATOR
+from .outcome import TIME_LIMIT_S, ScanOutcome, ScanRecord, judge
+
+SERVICE_TIMEOUT_S = 60.0
+STARTUP_TIMEOUT_S = 180.0  # torch and the U-Net load, the confidence kernel builds on first use
+SETTLED_N = 0.3  # the contact force within this of the set force before a scan starts
+FRESH_IMAGES = 3  # perception answers this many images of the new placement before a scan starts
+STOP_MARGIN_S = 2.0  # sim seconds past the navigator's own 60 s timeout before the session stops the scan
+FINAL_STATES = ("centred", "failed")
+CONTROLLER = "admittance"
+
+
+def _seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class ScanSession:
+    """A `GraphClient` that knows the scan graph (module docstring).
+
+    Args:
+        check: raises when a node of the graph died (`orchestrator.Graph.check`).
+        wall_timeout_s: wall-clock seconds one trial may take before the session gives up on it
+            (a graph far slower than its real-time factor).
+    """
+
+    def __init__(self, check: Callable[[], None], wall_timeout_s: float = 600.0) -> None:
+        self.client = GraphClient("usscan_scan", check)
+        self.wall_timeout_s = wall_timeout_s
+        self.lock = threading.Lock()
+        self.sim_s = 0.0
+        self.navigator: dict[str, str] = {}
+        self.navigator_at = 0.0  # sim time of the last navigator status
+        self.controller: dict[str, str] = {}
+        self.features_seen = 0
+        self.method_loaded: tuple[str, str] | None = None
+        self._record: ScanRecord | None = None
+        self._ground_truth: list[tuple[float, np.ndarray]] = []  # (image stamp, seroma in probe)
+        self._masks: list[tuple[float, bool]] = []  # (image stamp, visible)
+        self._pose: tuple[float, Pose] | None = None
+        self._last_stamp: float | None = None  # image stamp of the last latency taken
+        self.desired_force_n = 5.0  # the controller's F_d and hard limit (N), `read_controller_limits`
+        self.hard_limit_n = 20.0
+        c = self.client
+        c.watch(Clock, "/clock", qos.CLOCK, self._on_clock)
+        c.watch(DiagnosticStatus, "/scan/status", qos.RELIABLE, self._on_status)
+        c.watch(PoseStamped, "/probe/pose", qos.RELIABLE, self._on_pose)
+        c.watch(WrenchStamped, "/ft/wrench", qos.SENSOR, self._on_wrench)
+        c.watch(Float32MultiArray, "/us/features", qos.RELIABLE, self._on_features)
+        c.watch(Float32MultiArray, "/scan/alpha", qos.RELIABLE, self._on_alpha)
+        c.watch(PointStamped, "/sim/ground_truth/seroma", qos.RELIABLE, self._on_seroma)
+        c.watch(Image, "/sim/ground_truth/mask", qos.RELIABLE, self._on_mask)
+
+    # ------------------------------------------------------------------ topics
+    def _on_clock(self, msg: Clock) -> None:
+        self.sim_s = _seconds(msg.clock)
+
+    def _on_status(self, msg: DiagnosticStatus) -> None:
+        values = {kv.key: kv.value for kv in msg.values}
+        if msg.name == CONTROLLER:
+            self.controller = values
+            record = self._record
+            if record is not None and values.get("fault") == "force_limit":
+                record.force_limit_fault = True
+        elif msg.name == NAVIGATOR:
+            self.navigator, self.navigator_at = values, self.sim_s
+            record = self._record
+            if record is not None and values.get("state") == "scanning":
+                stamp, latency = float(values.get("image_stamp_s", "nan")), float(values.get("image_latency_s", "nan"))
+                if np.isfinite(stamp) and stamp != self._last_stamp:
+                    self._last_stamp = stamp
+                    record.latencies_s.append(latency)
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        p, q = msg.pose.position, msg.pose.orientation
+        pose = Pose.from_quaternion((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
+        t = _seconds(msg.header.stamp)
+        self._pose = (t, pose)
+        record = self._record
+        if record is not None:
+            record.pose_t.append(t)
+            record.positions.append(pose.position)
+
+    def _on_wrench(self, msg: WrenchStamped) -> None:
+        record, pose = self._record, self._pose
+        if record is None or pose is None:
+            return
+        f, m = msg.wrench.force, msg.wrench.torque
+        record.wrench_t.append(_seconds(msg.header.stamp))
+        record.wrenches.append(np.array([f.x, f.y, f.z, m.x, m.y, m.z]))
+        record.wrench_rotations.append(pose[1].rotation)
+
+    def _on_features(self, msg: Float32MultiArray) -> None:
+        self.features_seen += 1
+        record = self._record
+        if record is not None:
+            record.features_t.append(self.sim_s)
+            record.features.append(np.array(msg.data, float))
+
+    def _on_alpha(self, msg: Float32MultiArray) -> None:
+        record = self._record
+        if record is not None and len(msg.data):
+            record.alpha_t.append(self.sim_s)
+            record.alpha.append(float(np.mean(msg.data)))
+
+    def _on_seroma(self, msg: PointStamped) -> None:
+        with self.lock:
+            self._ground_truth.append((_seconds(msg.header.stamp), np.array([msg.point.x, msg.point.y, msg.point.z])))
+            del self._ground_truth[:-100]
+
+    def _on_mask(self, msg: Image) -> None:
+        visible = any(msg.data)
+        with self.lock:
+            self._masks.append((_seconds(msg.header.stamp), bool(visible)))
+            del self._masks[:-100]
+
+    # ------------------------------------------------------------------ waits
+    def wait_ready(self, timeout_s: float = STARTUP_TIMEOUT_S) -> None:
+        """Wait until the sim steps, perception and both statuses publish and the services are up;
+        then read the controller's set force and limit."""
+        c = self.client
+        c.wait(lambda: self.sim_s > 0, "/clock from the sim", timeout_s)
+        c.wait(lambda: self.features_seen > 0, "/us/features from the segmentation node", timeout_s)
+        c.wait(lambda: bool(self.controller), "/scan/status from the admittance controller", timeout_s)
+        c.wait(lambda: bool(self.navigator), "/scan/status from the navigator", timeout_s)
+        for service in ("/sim/reset", "/admittance/reset", "/scan/start", "/scan/stop", f"/{NAVIGATOR}/reset"):
+            c.wait(c.client(Trigger, service).service_is_ready, f"the service {service}", timeout_s)
+        self.read_controller_limits()
+
+    def _wait_sim(self, until_s: float, what: str) -> None:
+        self.client.wait(lambda: self.sim_s >= until_s, what, self.wall_timeout_s)
+
+    # ------------------------------------------------------------------ one trial
+    def prepare(self, index: int, method: str, model: str) -> str:
+        """Navigator idle with ``method`` / ``model``, the sim at placement ``index``, the contact settled.
+
+        Returns:
+            the sim's reset message.
+
+        Raises:
+            GraphError: a service refused or never answered, or the contact did not settle.
+        """
+        c, t = self.client, SERVICE_TIMEOUT_S
+        c.trigger(f"/{NAVIGATOR}/reset", t)
+        if self.method_loaded != (method, model):
+            c.set_parameters(f"/{NAVIGATOR}", {"method": method, "model_path": model}, t)
+            self.method_loaded = (method, model)
+        c.trigger("/admittance/set_mode/hold", t)
+        c.set_parameters("/sim", {"scenario_index": index}, t)
+        ok, message = c.trigger("/sim/reset", t)
+        if not ok:
+            raise GraphError(f"/sim/reset refused placement {index}: {message}")
+        reset_at = self.sim_s
+        c.trigger("/admittance/reset", t)
+        seen = self.features_seen
+        c.wait(lambda: self.features_seen >= seen + FRESH_IMAGES and self.sim_s > reset_at,
+               "perception of the new placement", self.wall_timeout_s)
+        c.wait(self._settled, "the contact force to settle at the set force", self.wall_timeout_s)
+        return message
+
+    def _settled(self) -> bool:
+        s = self.controller
+        try:
+            force, setpoint = float(s.get("contact_force_n", "nan")), float(s.get("force_setpoint_n", "nan"))
+        except ValueError:
+            return False
+        return (s.get("state") == "active" and s.get("mode") == "hold" and s.get("in_contact") == "true"
+                and abs(force - setpoint) < SETTLED_N and self._setpoint_reached(setpoint))
+
+    def _setpoint_reached(self, setpoint: float) -> bool:
+        return abs(setpoint - self.desired_force_n) < 1e-3
+
+    def scan(self, index: int, scenario: str, method: str, model: str,
+             on_state: Callable[[str], None] = lambda _s: None) -> ScanOutcome:
+        """One trial of placement ``index`` with ``method`` (module docstring); returns its outcome."""
+        c, t = self.client, SERVICE_TIMEOUT_S
+        on_state("reset")
+        self.prepare(index, method, model)
+        record = ScanRecord(hard_limit_n=self.hard_limit_n)
+        self._last_stamp = None
+        self._record = record
+        wall0 = time.monotonic()
+        record.start_s = self.sim_s
+        ok, message = c.trigger("/scan/start", t)
+        if not ok:
+            self._record = None
+            record.end_s, record.state, record.reason = record.start_s, "failed", f"not started: {message}"
+            return judge(scenario, method, record, index)
+        started_at = self.sim_s
+        deadline_s = started_at + TIME_LIMIT_S + STOP_MARGIN_S
+
+        def finished() -> bool:
+            s = self.navigator
+            on_state(f"{s.get('stage') or s.get('state', '?')} {self.sim_s - started_at:4.1f} s")
+            return (self.navigator_at > started_at and s.get("state") in FINAL_STATES) or self.sim_s > deadline_s
+
+        c.wait(finished, "the scan to end", self.wall_timeout_s + TIME_LIMIT_S / 0.05)
+        if self.navigator.get("state") not in FINAL_STATES:
+            c.trigger("/scan/stop", t)
+            c.wait(lambda: self.navigator.get("state") in FINAL_STATES, "the navigator to stop", t)
+        end_s = self.sim_s
+        status = dict(self.navigator)
+        record.end_s = end_s
+        record.state, record.reason = status.get("state", "failed"), status.get("reason", "none")
+        record.side = float(status.get("side", 0.0) or 0.0)
+        record.force_setpoint_n = float(self.controller.get("force_setpoint_n", "nan"))
+        c.wait(lambda: self._truth_after(end_s) is not None, "the ground truth of the final image", t)
+        record.seroma_probe_m, record.visible = self._truth_after(end_s)
+        record.wall_s = time.monotonic() - wall0
+        self._record = None
+        return judge(scenario, method, record, index)
+
+    def read_controller_limits(self) -> None:
+        """Read the controller's set force and hard limit (its parameters)."""
+        from rcl_interfaces.srv import GetParameters
+
+        response = self.client.call(GetParameters, "/admittance/get_parameters",
+                                    GetParameters.Request(names=["force.desired_n", "force.hard_limit_n"]),
+                                    SERVICE_TIMEOUT_S)
+        self.desired_force_n, self.hard_limit_n = (float(v.double_value) for v in response.values)
+
+    def _truth_after(self, end_s: float) -> tuple[np.ndarray, bool] | None:
+        with self.lock:
+            seroma = next((p for s, p in self._ground_truth if s >= end_s), None)
+            visible = next((v for s, v in self._masks if s >= end_s), None)
+        return None if seroma is None or visible is None else (seroma, visible)
+
+    def close(self) -> None:
+        """Shut the client down."""
+        self.client.close()
+
+    def __enter__(self) -> ScanSession:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
