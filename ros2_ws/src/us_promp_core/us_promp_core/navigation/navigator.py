@@ -11,10 +11,18 @@ One scan (`ScanMachine` gives the states, the quality gate and the safety rules)
    estimated online (`phase.PhaseTracker`); the predicted motion (start probe frame), mirrored for
    the -y side, becomes the predicted path in world through the start pose; the target is the
    predicted pose ``lookahead_s`` ahead on it;
-3. *settling*: once the phase reaches 1 the target is the path's end; the scan is centred when the
-   probe is there and the image shows the seroma on the centre line (|lateral| < tolerance) for
-   ``centred_hold_s``; if that does not happen within ``settle_timeout_s`` the prediction is
-   exhausted.
+   While following, two guards keep the seroma in the image: the target's lateral offset from the
+   probe (probe x) stays within ``lateral_guard_m`` of the seroma centroid's lateral offset (the
+   image shift of the centroid equals the lateral probe motion, so a target further off would
+   move the seroma towards the image edge), and the pose of the largest section seen is kept:
+   once the area falls below ``area_drop`` of that largest (the image plane has passed the
+   seroma centre in elevation) or the seroma is out of sight for ``unseen_s``, following ends;
+3. *settling*: once the phase reaches 1 the target is the path's end, until the probe is there
+   (``arrive_tolerance_m``) or ``settle_timeout_s`` has passed;
+4. *closing* (`closing.ImageClosing`): the image finishes: lateral by the centroid, elevation by
+   the peak of the section area (a parabola through three measurements), from the path end, or
+   from the pose of the largest section if following ended on a falling area. Centred when the
+   image says so; the closing's rounds used up: the prediction is exhausted.
 
 The model is any `IProMP` / `IntervalIProMP` fitted on the us_demonstrations arrays (dims by name,
 `dims.ModelLayout`), side-canonical (`elevation.canonical_side`) for the elevation to be predicted.
@@ -30,6 +38,7 @@ from us_common.geometry import Pose
 
 from ..conditionable import ConditionableModel
 from .dims import ModelLayout, motion_to_pose, pose_to_motion
+from .closing import ClosingConfig, ImageClosing
 from .motion_view import OBSERVED_MOTION_NAMES, observing_motion
 from .elevation import ElevationProbe, ElevationProbeConfig, ProbeStage
 from .phase import PhaseConfig, PhaseTracker
@@ -46,7 +55,8 @@ class NavigatorConfig:
         explore: the exploratory elevation motion.
         explore_elevation: False skips the exploration (side +1: the canonical model as is).
         condition_on_motion: condition on the executed probe motion as well as on the features
-            (`motion_view`); False: on the features only (the paper's reading).
+            (`motion_view`); False (default): on the features only (the paper's method; conditioning
+            on the executed motion feeds the tracking lag back into the prediction).
         relative_noise: observation-noise variance of each feature = this x its variance over the
             demonstrations (perception noise and the model's own misfit).
         relative_motion_noise: the same for the executed-motion dims.
@@ -54,32 +64,37 @@ class NavigatorConfig:
         path_points: points of the published predicted path.
         lag_slowdown_m: the path clock slows from full speed when the probe lags the predicted
             pose by the first distance (start-frame x-y) to a stop at the second.
-        centred_lateral_m: |centroid lateral| that counts as centred.
-        centred_hold_s: how long the centred image must hold at the path end.
+        lateral_guard_m: the target's lateral offset from the probe stays within this of the
+            centroid's lateral offset while following (keeps the seroma in the image).
+        area_drop: following ends once the area falls below this fraction of the largest seen.
+        unseen_s: following ends once the seroma is out of sight this long.
         arrive_tolerance_m: the probe is at the path end within this (start-frame x-y).
-        settle_timeout_s: at the path end this long without centring: prediction exhausted.
+        settle_timeout_s: settling ends after this long even if the probe is not at the path end.
+        closing: the image-based closing stage (where centred is decided).
     """
 
     machine: MachineConfig = MachineConfig()
     phase: PhaseConfig = PhaseConfig()
     explore: ElevationProbeConfig = ElevationProbeConfig()
     explore_elevation: bool = True
-    condition_on_motion: bool = True
+    condition_on_motion: bool = False
     relative_noise: float = 1e-2
     relative_motion_noise: float = 1e-1
     lookahead_s: float = 0.3
     path_points: int = 50
     lag_slowdown_m: tuple[float, float] = (0.002, 0.005)
-    centred_lateral_m: float = 1.0e-3
-    centred_hold_s: float = 0.3
+    lateral_guard_m: float = 3.0e-3
+    area_drop: float = 0.6
+    unseen_s: float = 0.3
     arrive_tolerance_m: float = 1.0e-3
-    settle_timeout_s: float = 5.0
+    settle_timeout_s: float = 1.5
+    closing: ClosingConfig = ClosingConfig()
 
     def __post_init__(self) -> None:
         lo, hi = self.lag_slowdown_m
         if not (self.relative_noise > 0 and self.lookahead_s >= 0 and self.path_points >= 2 and 0 <= lo < hi
-                and self.centred_lateral_m > 0 and self.centred_hold_s >= 0 and self.arrive_tolerance_m > 0
-                and self.settle_timeout_s > 0):
+                and self.lateral_guard_m > 0 and 0 < self.area_drop < 1 and self.unseen_s > 0
+                and self.arrive_tolerance_m > 0 and self.settle_timeout_s > 0):
             raise ValueError(f"invalid NavigatorConfig {self}")
 
 
@@ -95,7 +110,13 @@ class _Scan:
     path_t: float = 0.0
     explore_target: float = 0.0
     settle_since: float | None = None
-    centred_since: float | None = None
+    best_area: float = 0.0
+    best_pose: Pose | None = None
+    unseen_since: float | None = None
+    closing: ImageClosing | None = None
+    closing_since: float = 0.0
+    returning: bool = False
+    now: float = 0.0
     motion: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))  # predicted path, start frame
     compute_s: float = 0.0
 
@@ -133,9 +154,6 @@ class PrompNavigator(ScanMachine):
         self._scan = scan
         scan.motion = self._predicted_motion()
 
-    def _may_lose_sight(self) -> bool:
-        return self._scan is None or self._scan.stage != "exploring"
-
     def _alpha(self) -> np.ndarray:
         return self._scan.tracker.alpha if self._scan is not None else np.zeros(0)
 
@@ -152,6 +170,7 @@ class PrompNavigator(ScanMachine):
 
     def _plan(self, now: float, dt: float, features: Features, probe: Pose, new_image: bool) -> Plan:
         scan = self._scan
+        scan.now = now
         executed = pose_to_motion(scan.start, probe)
         if scan.stage == "exploring":
             if new_image:
@@ -162,16 +181,24 @@ class PrompNavigator(ScanMachine):
             else:
                 target = motion_to_pose(scan.start, np.array([0.0, scan.explore_target, 0.0, 0.0, 0.0, 0.0]))
                 return Plan(target, self._path_rows(), "exploring", diagnostics=self._numbers())
-        return self._follow(now, dt, features, executed, new_image)
+        if scan.stage == "closing":
+            return self._close(now, features, probe, new_image)
+        return self._follow(now, dt, features, probe, executed, new_image)
 
-    def _follow(self, now: float, dt: float, features: Features, executed: np.ndarray, new_image: bool) -> Plan:
+    def _follow(self, now: float, dt: float, features: Features, probe: Pose, executed: np.ndarray,
+                new_image: bool) -> Plan:
         scan, c = self._scan, self.config
         tracker = scan.tracker
+        if features.visible and features.area_m2 > scan.best_area:
+            scan.best_area, scan.best_pose = features.area_m2, probe
+        scan.unseen_since = None if features.visible else (scan.unseen_since if scan.unseen_since is not None
+                                                            else now)
         if scan.stage == "following":
-            lag = float(np.linalg.norm(self._predicted_motion([tracker.phase(scan.path_t)])[0, :2] - executed[:2]))
+            lag = float(np.linalg.norm(self._guarded(self._predicted_motion([tracker.phase(scan.path_t)])[0],
+                                                     features, probe)[:2] - executed[:2]))
             lo, hi = c.lag_slowdown_m
             scan.path_t += dt * float(np.clip((hi - lag) / (hi - lo), 0.0, 1.0))
-        if new_image:
+        if new_image and scan.stage == "following":
             confidence = self._confidence.moment_normalised
             values = np.array([features.area_m2, features.centroid_lateral_m, features.centroid_depth_m, confidence])
             if self.config.condition_on_motion:  # executed motion in the (canonical) model's frame
@@ -184,23 +211,57 @@ class PrompNavigator(ScanMachine):
             if tracker.add(scan.path_t, values):
                 scan.compute_s = time.perf_counter() - began
                 scan.motion = self._predicted_motion()
+        passed = features.visible and features.area_m2 < c.area_drop * scan.best_area
+        unseen = scan.unseen_since is not None and now - scan.unseen_since >= c.unseen_s
+        if passed or unseen:  # the plane passed the seroma centre, or the seroma left: close from the best image
+            return self._begin_closing(now, features, probe, scan.best_pose if scan.best_pose is not None else probe,
+                                       new_image)
         if scan.stage == "following" and tracker.phase(scan.path_t) >= 1.0:
             scan.stage, scan.settle_since = "settling", now
-        z_target = tracker.phase(scan.path_t + c.lookahead_s)
-        goal = self._predicted_motion([z_target])[0]
-        target = motion_to_pose(scan.start, goal)
-        done = exhausted = False
         if scan.stage == "settling":
-            end = scan.motion[-1]
-            centred = (features.visible and abs(features.centroid_lateral_m) < c.centred_lateral_m
-                       and float(np.linalg.norm(end[:2] - executed[:2])) < c.arrive_tolerance_m)
-            scan.centred_since = (scan.centred_since if scan.centred_since is not None else now) if centred else None
-            done = scan.centred_since is not None and now - scan.centred_since >= c.centred_hold_s
-            exhausted = not done and now - scan.settle_since > c.settle_timeout_s
-        return Plan(target, self._path_rows(), scan.stage, done, exhausted, self._numbers())
+            arrived = float(np.linalg.norm(scan.motion[-1, :2] - executed[:2])) < c.arrive_tolerance_m
+            if arrived or now - scan.settle_since > c.settle_timeout_s:
+                return self._begin_closing(now, features, probe, probe, new_image)
+        goal = self._guarded(self._predicted_motion([tracker.phase(scan.path_t + c.lookahead_s)])[0], features, probe)
+        return Plan(motion_to_pose(scan.start, goal), self._path_rows(), scan.stage, diagnostics=self._numbers())
+
+    def _guarded(self, goal: np.ndarray, features: Features, probe: Pose) -> np.ndarray:
+        """The motion ``goal`` (6,) with its lateral offset from the probe within the guard of the centroid's."""
+        scan, guard = self._scan, self.config.lateral_guard_m
+        pose = motion_to_pose(scan.start, goal)
+        offset = probe.rotation.T @ (pose.position - probe.position)  # probe frame
+        centroid = features.centroid_lateral_m if features.visible else 0.0
+        lateral = float(np.clip(offset[0], centroid - guard, centroid + guard))
+        if lateral == offset[0]:
+            return goal
+        offset[0] = lateral
+        return pose_to_motion(scan.start, Pose(probe.position + probe.rotation @ offset, pose.rotation))
+
+    def _begin_closing(self, now: float, features: Features, probe: Pose, base: Pose, new_image: bool) -> Plan:
+        scan = self._scan
+        scan.stage, scan.closing, scan.closing_since = "closing", ImageClosing(base, self.config.closing), now
+        scan.returning = base is not probe
+        return self._close(now, features, probe, new_image)
+
+    def _close(self, now: float, features: Features, probe: Pose, new_image: bool) -> Plan:
+        scan = self._scan
+        if features.visible:
+            scan.returning = False
+        goal = scan.closing.step(now, features, probe, new_image)
+        return Plan(goal, self._path_rows(), "closing", scan.closing.done, scan.closing.exhausted, self._numbers())
+
+    def _may_lose_sight(self) -> bool:
+        scan = self._scan
+        if scan is None:
+            return True
+        if scan.stage == "exploring":
+            return False
+        # going back to the largest section seen: the seroma may be out of sight until the probe is there
+        return not (scan.returning and scan.now - scan.closing_since < self.config.closing.max_leg_s + 1.0)
 
     def _numbers(self) -> dict[str, float]:
         scan = self._scan
         tracker = scan.tracker
         return {"phase": tracker.phase(scan.path_t), "duration_s": tracker.duration, "side": float(scan.side),
-                "observations": float(tracker.n_observations), "compute_s": scan.compute_s}
+                "observations": float(tracker.n_observations), "compute_s": scan.compute_s,
+                **(scan.closing.numbers() if scan.closing is not None else {})}
