@@ -63,7 +63,10 @@ class NavigatorConfig:
         lookahead_s: the target is this far ahead (path time) on the predicted path.
         path_points: points of the published predicted path.
         lag_slowdown_m: the path clock slows from full speed when the probe lags the predicted
-            pose by the first distance (start-frame x-y) to a stop at the second.
+            pose by the first distance (in the probe's x-y plane; the beam axis is force regulated)
+            to ``min_clock_rate`` at the second.
+        min_clock_rate: the slowest the path clock runs while following (never stalls: a probe that
+            cannot reach the prediction still gets to its end and the closing stage).
         lateral_guard_m: the target's lateral offset from the probe stays within this of the
             centroid's lateral offset while following (keeps the seroma in the image).
         area_drop: following ends once the area falls below this fraction of the largest seen.
@@ -83,6 +86,7 @@ class NavigatorConfig:
     lookahead_s: float = 0.3
     path_points: int = 50
     lag_slowdown_m: tuple[float, float] = (0.002, 0.005)
+    min_clock_rate: float = 0.2
     lateral_guard_m: float = 3.0e-3
     area_drop: float = 0.6
     unseen_s: float = 0.3
@@ -93,7 +97,7 @@ class NavigatorConfig:
     def __post_init__(self) -> None:
         lo, hi = self.lag_slowdown_m
         if not (self.relative_noise > 0 and self.lookahead_s >= 0 and self.path_points >= 2 and 0 <= lo < hi
-                and self.lateral_guard_m > 0 and 0 < self.area_drop < 1 and self.unseen_s > 0
+                and 0 < self.min_clock_rate <= 1 and self.lateral_guard_m > 0 and 0 < self.area_drop < 1 and self.unseen_s > 0
                 and self.arrive_tolerance_m > 0 and self.settle_timeout_s > 0):
             raise ValueError(f"invalid NavigatorConfig {self}")
 
@@ -194,10 +198,11 @@ class PrompNavigator(ScanMachine):
         scan.unseen_since = None if features.visible else (scan.unseen_since if scan.unseen_since is not None
                                                             else now)
         if scan.stage == "following":
-            lag = float(np.linalg.norm(self._guarded(self._predicted_motion([tracker.phase(scan.path_t)])[0],
-                                                     features, probe)[:2] - executed[:2]))
+            now_goal = motion_to_pose(scan.start, self._guarded(self._predicted_motion([tracker.phase(scan.path_t)])[0],
+                                                                features, probe))
+            lag = float(np.linalg.norm((probe.rotation.T @ (now_goal.position - probe.position))[:2]))
             lo, hi = c.lag_slowdown_m
-            scan.path_t += dt * float(np.clip((hi - lag) / (hi - lo), 0.0, 1.0))
+            scan.path_t += dt * float(np.clip((hi - lag) / (hi - lo), c.min_clock_rate, 1.0))
         if new_image and scan.stage == "following":
             confidence = self._confidence.moment_normalised
             values = np.array([features.area_m2, features.centroid_lateral_m, features.centroid_depth_m, confidence])

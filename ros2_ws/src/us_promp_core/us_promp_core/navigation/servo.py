@@ -7,8 +7,11 @@ No learning. It alternates two moves in the current probe frame:
   |lateral| < ``centred_lateral_m`` for ``centred_hold_s``;
 - *elevation*: a hill climb on the seroma area along the elevation axis (probe y): measure the
   mean area, step ``step`` in the current direction, measure again; an increase keeps the
-  direction, a decrease reverses it and halves the step (the area of the section is largest when
-  the image plane passes through the seroma centre). Then lateral again.
+  direction, a decrease rejects the step (back to the pose before it), reverses the direction and
+  halves the step (the area of the section is largest when the image plane passes through the
+  seroma centre). Then lateral again. A step may take the seroma out of sight (the start shows it
+  only partly): that is a decrease like any other, so the out-of-sight rule does not apply while
+  the servo steps, measures or goes back from a rejected step.
 
 Centred when the elevation step has shrunk below ``min_step_m`` and the lateral offset is within
 tolerance. The target keeps the probe's current orientation (the controller's compliance lets the
@@ -78,13 +81,17 @@ class VisualServo(ScanMachine):
         self._phase_since = now
         self._samples: list[float] = []
         self._before = 0.0
+        self._before_pose = start
+        self._returning = False
 
     def _plan(self, now: float, dt: float, features: Features, probe: Pose, new_image: bool) -> Plan:
         c = self.config
         area = features.area_m2 if features.visible else 0.0
         done = exhausted = False
         if self._stage == "lateral":
-            if new_image:
+            if features.visible:
+                self._returning = False
+            if new_image and not self._returning:
                 shift = float(np.clip(c.lateral_gain * features.centroid_lateral_m, -c.max_step_m, c.max_step_m))
                 self._goal = Pose(probe.position + probe.rotation[:, 0] * shift, probe.rotation)
             centred = features.visible and abs(features.centroid_lateral_m) < c.centred_lateral_m
@@ -102,6 +109,7 @@ class VisualServo(ScanMachine):
                 self._samples.append(area)
             if now - self._phase_since >= c.settle_s + c.measure_s and self._samples:
                 self._before = float(np.mean(self._samples))
+                self._before_pose = probe
                 self._goal = Pose(probe.position + probe.rotation[:, 1] * self._direction * self._step, probe.rotation)
                 self._stage, self._phase_since, self._samples = "stepping", now, []
         elif self._stage == "stepping":  # after the elevation step
@@ -113,6 +121,7 @@ class VisualServo(ScanMachine):
                     after = float(np.mean(self._samples))
                     if after <= self._before:
                         self._direction, self._step = -self._direction, self._step / 2.0
+                        self._goal, self._returning = self._before_pose, True
                     self._cycles += 1
                     self._stage, self._centred_since = "lateral", None
         path = pose_rows([probe, self._goal])
@@ -120,4 +129,4 @@ class VisualServo(ScanMachine):
                     {"elevation_step_m": self._step, "cycles": float(self._cycles)})
 
     def _may_lose_sight(self) -> bool:
-        return True
+        return self._stage == "lateral" and not self._returning
