@@ -322,6 +322,7 @@ class ClosedLoop:
             for _ in range(steps):
                 world.step(out.qdot)
             cycle += 1
+        rec["compute_s"] = latencies  # the navigator's conditioning time of each conditioned image (wall, s)
         return self._judge(scenario, method, navigator, last_nav, controller, t - started, peak, rec, latencies)
 
     def _judge(self, scenario, method, navigator, nav_out, controller, duration, peak, rec, latencies) -> Trial:

@@ -5,7 +5,12 @@ since the start of the movement, s; the observed features y_k) the tracker
 
 1. estimates T by maximum likelihood of all observations so far under the prior
    (`estimate_duration`, Dermy et al.; the search range is the demonstrations' range widened by
-   ``duration_margin`` on both sides and never below t_k, so the phase t / T stays in [0, 1]);
+   ``duration_margin`` on both sides and never below t_k, so the phase t / T stays in [0, 1]).
+   The first ``global_observations`` search that whole range (41 grid points, then refined);
+   later ones search only within a factor ``local_factor`` of the current estimate on
+   ``local_grid`` points (the estimate moves little from one observation to the next, and the
+   likelihood evaluations are almost all of the tracker's cost: this makes it about 3 times
+   cheaper per image);
 2. conditions: if T moved by less than ``rephase_tolerance`` (relative) from the duration the
    current posterior was built with, the posterior is conditioned on the new observation alone at
    z_k = t_k / T_used (for the interval model alpha takes one more adaptive step from where it
@@ -34,14 +39,21 @@ class PhaseConfig:
         min_spacing_s: skip observations closer than this to the previous one (s).
         rephase_tolerance: re-condition from the prior when the duration moves by more (relative).
         duration_margin: widen the demonstrations' duration range by this fraction on both sides.
+        global_observations: the first this many observations search the whole duration range.
+        local_factor: later searches span [T / factor, T x factor] around the current estimate T.
+        local_grid: grid points of a later search (before the bounded refinement).
     """
 
     min_spacing_s: float = 0.1
     rephase_tolerance: float = 0.05
     duration_margin: float = 0.5
+    global_observations: int = 3
+    local_factor: float = 1.25
+    local_grid: int = 7
 
     def __post_init__(self) -> None:
-        if not (self.min_spacing_s >= 0 and self.rephase_tolerance >= 0 and 0 <= self.duration_margin < 1):
+        if not (self.min_spacing_s >= 0 and self.rephase_tolerance >= 0 and 0 <= self.duration_margin < 1
+                and self.global_observations >= 1 and self.local_factor > 1 and self.local_grid >= 3):
             raise ValueError(f"invalid PhaseConfig {self}")
 
 
@@ -101,9 +113,14 @@ class PhaseTracker:
         self._values.append(np.asarray(values, dtype=float))
         times, obs = np.array(self._times), np.array(self._values)
         low, high = self._range
+        grid = 41
+        if len(times) > self.config.global_observations:
+            factor = self.config.local_factor
+            low, high, grid = max(low, self.duration / factor), min(high, self.duration * factor), self.config.local_grid
         high = max(high, times[-1])
         low = min(max(low, times[-1]), high)
-        duration = float(self.prior.estimate_duration(times, obs, self.noise, (low, high))) if high > low else high
+        duration = float(self.prior.estimate_duration(times, obs, self.noise, (low, high), n_grid=grid)) \
+            if high > low else high
         self.duration = max(duration, times[-1])
         if self.model is self.prior or abs(self.duration - self._used_duration) > self.config.rephase_tolerance \
                 * self._used_duration:
