@@ -12,9 +12,11 @@
 
 Modules: ``dims`` (the model's columns by name, motion <-> pose), ``quality`` (the image-quality
 gate), ``phase`` (online duration and conditioning), ``elevation`` (the mirror ambiguity: side-
-canonical demonstrations and the exploratory motion), ``scan_machine`` (states and shared rules),
+canonical demonstrations and the exploratory motion), ``closing`` (the image finishes the last
+millimetres), ``scan_machine`` (states and shared rules),
 ``navigator``, ``servo``. docs/navigation.md describes them.
 """
+from .closing import ClosingConfig, ImageClosing, parabola_peak
 from .dims import FEATURE_NAMES, MIRROR_ODD_NAMES, MOTION_NAMES, ModelLayout, motion_to_pose, pose_to_motion
 from .elevation import ElevationProbe, ElevationProbeConfig, canonical_side, mirror
 from .navigator import NavigatorConfig, PrompNavigator
@@ -25,9 +27,9 @@ from .scan_machine import (Confidence, FailReason, Features, MachineConfig, Navi
 from .servo import ServoConfig, VisualServo
 
 __all__ = [
-    "FEATURE_NAMES", "MIRROR_ODD_NAMES", "MOTION_NAMES", "Confidence", "ElevationProbe", "ElevationProbeConfig",
-    "FailReason", "Features", "MachineConfig", "ModelLayout", "NavigatorConfig", "NavigatorOutput", "PhaseConfig",
+    "FEATURE_NAMES", "MIRROR_ODD_NAMES", "MOTION_NAMES", "ClosingConfig", "Confidence", "ElevationProbe", "ElevationProbeConfig",
+    "FailReason", "Features", "ImageClosing", "MachineConfig", "ModelLayout", "NavigatorConfig", "NavigatorOutput", "PhaseConfig",
     "PhaseTracker", "ProbeState", "PrompNavigator", "Quality", "QualityConfig", "QualityGate", "ScanMachine",
     "ScanState", "ServoConfig", "Verdict", "VisualServo", "canonical_side", "mirror", "motion_to_pose",
-    "pose_to_motion",
+    "parabola_peak", "pose_to_motion",
 ]
