@@ -25,6 +25,8 @@ from collections.abc import Callable
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
+from rcl_interfaces.srv import SetParametersAtomically
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float32MultiArray
@@ -178,7 +180,7 @@ class ScanSession:
         c, t = self.client, SERVICE_TIMEOUT_S
         c.trigger(f"/{NAVIGATOR}/reset", t)
         if self.method_loaded != (method, model):
-            c.set_parameters(f"/{NAVIGATOR}", {"method": method, "model_path": model}, t)
+            self._set_atomically(f"/{NAVIGATOR}", {"method": method, "model_path": model})
             self.method_loaded = (method, model)
         c.trigger("/admittance/set_mode/hold", t)
         c.set_parameters("/sim", {"scenario_index": index}, t)
@@ -192,6 +194,15 @@ class ScanSession:
                "perception of the new placement", self.wall_timeout_s)
         c.wait(self._settled, "the contact force to settle at the set force", self.wall_timeout_s)
         return message
+
+    def _set_atomically(self, node: str, values: dict) -> None:
+        """Set parameters of ``node`` together (the navigator checks the method with its model file)."""
+        request = SetParametersAtomically.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                              for k, v in values.items()])
+        result = self.client.call(SetParametersAtomically, f"{node}/set_parameters_atomically", request,
+                                  SERVICE_TIMEOUT_S).result
+        if not result.successful:
+            raise GraphError(f"{node} refused {values}: {result.reason}")
 
     def _settled(self) -> bool:
         s = self.controller
