@@ -290,7 +290,7 @@ class ScanMachine(abc.ABC):
             return
         self._hold_pose = None
         new_image = f.stamp_s != self._used_stamp
-        if f.visible:
+        if f.visible or not self._may_lose_sight():  # the out-of-sight time counts only while the rule applies
             self._last_visible_s = now
         elif now - self._last_visible_s > self.machine_config.lost_s and self._may_lose_sight():
             self._finish(ScanState.FAILED, FailReason.LOST, f"seroma out of sight for {self.machine_config.lost_s} s")
