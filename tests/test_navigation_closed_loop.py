@@ -47,7 +47,7 @@ def test_the_mirrored_pair_gives_the_same_images_and_opposite_sides():
                                    atol=1e-12)
 
 
-@pytest.mark.parametrize("method", ["iprompt"])
+@pytest.mark.parametrize("method", ["iprompt", "interval"])
 def test_both_sides_of_a_mirrored_pair_end_centred(models, loop, method):
     scenario = PLACEMENTS[1]
     for s in (scenario, mirrored(scenario)):
