@@ -205,7 +205,7 @@ class Trial:
     path_length_mm: float
     force_limit_hit: bool
     side: float = 0.0
-    compute_p95_ms: float = 0.0  # the navigator's conditioning time per image, 95th percentile (wall)
+    compute_p95_ms: float = 0.0  # the navigator's conditioning time per conditioned image, 95th percentile (wall)
     record: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     def summary(self) -> dict:
@@ -267,6 +267,7 @@ class ClosedLoop:
         out = None
         last_nav = None
         latencies = []
+        conditioned = 0.0
         while True:
             t = world.time_s
             controller.set_joint_state(names, world.joint_positions(), t)
@@ -287,9 +288,10 @@ class ClosedLoop:
                 navigator.observe_confidence(Confidence(stamp, confidence[1], confidence[2]))
                 if started is not None:
                     last_nav = navigator.step(t)
-                    compute = last_nav.diagnostics.get("compute_s")
-                    if compute is not None:
-                        latencies.append(compute)
+                    observations = last_nav.diagnostics.get("observations", 0.0)
+                    if observations > conditioned:  # a new conditioning: its time, once
+                        conditioned = observations
+                        latencies.append(last_nav.diagnostics["compute_s"])
             if started is None and t >= cfg.settle_s:
                 controller.set_mode("tracking")
                 why = navigator.start(t)
