@@ -1,0 +1,187 @@
+"""promp_navigator over real topics (inside scripts/isolated).
+
+1. Its parameter file lists exactly its specs' defaults.
+2. A fake feed (a TopicProbe publishing probe pose, features, confidence and the controller's
+   status, and serving the controller's mode services): the target streams at >= 10 Hz while a scan
+   runs, the status goes idle -> scanning -> failed (stopped) -> idle, the controller is switched to
+   tracking and back to hold, a controller fault fails the scan, a bad message is survived, a
+   method change to a model of the other class is refused.
+3. In the full scan graph (sim, perception, admittance, navigator): the navigator killed mid-scan,
+   the controller's watchdog stops the arm (/probe/pose stops moving within its 0.2 s of sim time)
+   and the orchestrator reports the dead node.
+"""
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue  # noqa: E402
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from rcl_interfaces.srv import SetParametersAtomically  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from std_msgs.msg import Float32MultiArray  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from us_common.geometry import Pose  # noqa: E402
+from us_common.parameters import parameter_file_mismatches, read_parameter_file  # noqa: E402
+from us_common.ros import qos  # noqa: E402
+from us_common.ros.conversions import fill_pose, labelled_array  # noqa: E402
+from us_common.ros.testing import TopicProbe, wait_for  # noqa: E402
+from us_sim_bridge.scenario import generate_scenarios, save_scenarios  # noqa: E402
+from usscan.orchestrator import Graph, NodeDied, NodeSpec  # noqa: E402
+from usscan.scan.closed_loop import expert_training_set, fit_models  # noqa: E402
+from usscan.scan.graph import graph_specs  # noqa: E402
+from usscan.scan.session import ScanSession  # noqa: E402
+
+from us_promp_core.navigator_node import FEATURE_LABELS, MOMENT_LABELS, SPECS  # noqa: E402
+
+CONFIG = os.path.join(os.path.dirname(__file__), "..", "ros2_ws", "src", "us_promp_core", "config", "navigator.yaml")
+WATCHDOG_S = 0.2  # the admittance's target_timeout_s
+START = Pose.from_quaternion((0.5, 0.0, 0.2), (1.0, 0.0, 0.0, 0.0))  # probe pointing down
+
+
+def test_config_matches_the_specs():
+    assert parameter_file_mismatches(read_parameter_file(CONFIG), SPECS) == []
+
+
+class FakeFeed(TopicProbe):
+    """Publishes what the sim, perception and controller would; serves the controller's mode services."""
+
+    def __init__(self) -> None:
+        super().__init__("navigator_test_feed", background=True)
+        self.record(PoseStamped, "/scan/target_pose", qos.RELIABLE, key="target")
+        self.record(DiagnosticStatus, "/scan/status", qos.RELIABLE, key="status")
+        self.pose_pub = self.publisher(PoseStamped, "/probe/pose", qos.RELIABLE)
+        self.features_pub = self.publisher(Float32MultiArray, "/us/features", qos.RELIABLE)
+        self.moment_pub = self.publisher(Float32MultiArray, "/us/confidence_moment", qos.RELIABLE)
+        self.status_pub = self.publisher(DiagnosticStatus, "/scan/status", qos.RELIABLE)
+        self.modes: list[str] = []
+        for mode in ("tracking", "hold"):
+            self.node.create_service(Trigger, f"/admittance/set_mode/{mode}", self._mode(mode))
+        self.start = self.node.create_client(Trigger, "/scan/start")
+        self.stop = self.node.create_client(Trigger, "/scan/stop")
+        self.reset = self.node.create_client(Trigger, "/navigator/reset")
+        self.params = self.node.create_client(SetParametersAtomically, "/navigator/set_parameters_atomically")
+        self.fault = "none"
+        self.lateral = 0.004
+        self.node.create_timer(1.0 / 30.0, self.publish_inputs)
+
+    def _mode(self, mode: str):
+        def serve(_request, response):
+            self.modes.append(mode)
+            response.success, response.message = True, f"mode {mode}"
+            return response
+        return serve
+
+    def publish_inputs(self) -> None:
+        msg = PoseStamped()
+        msg.header.frame_id = "world"
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        fill_pose(msg.pose, START)
+        self.pose_pub.publish(msg)
+        self.features_pub.publish(labelled_array(FEATURE_LABELS, [2e-4, self.lateral, 0.02, 1.0]))
+        self.moment_pub.publish(labelled_array(MOMENT_LABELS, [1.0, 0.1, 0.6]))
+        self.status_pub.publish(DiagnosticStatus(name="admittance", values=[KeyValue(key="fault", value=self.fault)]))
+
+    def navigator(self) -> dict[str, str]:
+        found = [m for m in self.messages("status") if m.name == "navigator"]
+        return {"message": found[-1].message, **{kv.key: kv.value for kv in found[-1].values}} if found else {}
+
+    def trigger(self, client) -> Trigger.Response:
+        return self.call(client, Trigger.Request())
+
+    def set_params(self, **values) -> bool:
+        request = SetParametersAtomically.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                              for k, v in values.items()])
+        return self.call(self.params, request).result.successful
+
+
+@pytest.mark.ros
+def test_target_rate_states_mode_switching_fault_and_bad_input(tmp_path):
+    spec = NodeSpec("us_promp_core", "promp_navigator", params_files=["config/navigator.yaml"],
+                    parameters={"use_sim_time": False})
+    with Graph([spec], tmp_path) as graph, FakeFeed() as feed:
+        feed.wait_for(lambda: feed.navigator().get("state") == "idle", "the navigator idle")
+        assert feed.messages("target") == []  # no target while idle
+
+        # started once the navigator has a probe pose (refused before: "no probe pose yet")
+        feed.wait_for(lambda: feed.trigger(feed.start).success, "/scan/start to start a scan")
+        feed.wait_for(lambda: feed.navigator().get("state") == "scanning", "scanning")
+        feed.wait_for(lambda: "tracking" in feed.modes, "the controller switched to tracking")
+        feed.wait_for(lambda: len(feed.messages("target")) >= 40, "40 targets")
+        stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in feed.messages("target")])
+        assert np.median(np.diff(stamps)) <= 0.1  # >= 10 Hz on the node's clock (the 0.2 s watchdog)
+        assert all(m.header.frame_id == "world" for m in feed.messages("target"))
+        assert feed.navigator()["method"] == "servo" and "image_latency_s" in feed.navigator()
+
+        # a bad message is logged and ignored
+        feed.features_pub.publish(labelled_array(("area_m2", "visible"), [1.0, 1.0]))
+        assert not feed.trigger(feed.start).success  # already scanning; and the node is alive
+        graph.check()
+
+        feed.trigger(feed.stop)
+        feed.wait_for(lambda: feed.navigator().get("reason") == "stopped", "failed (stopped)")
+        assert feed.navigator()["state"] == "failed"
+        feed.wait_for(lambda: feed.modes[-1:] == ["hold"], "the controller switched to hold")
+
+        feed.trigger(feed.reset)
+        feed.wait_for(lambda: feed.navigator().get("state") == "idle", "idle after ~/reset")
+
+        # a controller fault ends a scan as failed (fault), and the controller holds
+        assert feed.trigger(feed.start).success
+        feed.wait_for(lambda: feed.navigator().get("state") == "scanning", "scanning again")
+        feed.fault = "force_limit"
+        feed.wait_for(lambda: feed.navigator().get("reason") == "fault", "failed (fault)")
+        feed.wait_for(lambda: feed.modes[-1:] == ["hold"], "hold after the fault")
+        feed.fault = "none"
+        feed.trigger(feed.reset)
+
+        # the method and its model file: checked together, a model of the other class is refused
+        arrays, durations = expert_training_set(generate_scenarios(4, seed=1000), seed=2000)
+        models = fit_models(arrays, durations)
+        models["iprompt"].save(tmp_path / "iprompt.npz")
+        assert not feed.set_params(method="interval", model_path="")
+        assert not feed.set_params(method="interval", model_path=str(tmp_path / "iprompt.npz"))
+        assert feed.set_params(method="iprompt", model_path=str(tmp_path / "iprompt.npz"))
+        feed.wait_for(lambda: feed.navigator().get("method") == "iprompt", "the iprompt method")
+        graph.check()
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_killing_the_navigator_mid_scan_stops_the_arm_and_is_reported(tmp_path):
+    save_scenarios(tmp_path / "scenarios.json", generate_scenarios(2, seed=7000))
+    with Graph(graph_specs(tmp_path / "scenarios.json"), tmp_path / "logs") as graph, \
+            ScanSession(graph.check) as session:
+        session.wait_ready()
+        session.prepare(0, "servo", "")
+        assert session.client.trigger("/scan/start", 30.0)[0]
+        session.client.wait(lambda: session.controller.get("mode") == "tracking", "tracking", 60.0)
+        started = session.sim_s
+        session.client.wait(lambda: session.sim_s > started + 1.0, "1 s of scanning", 120.0)
+        poses: list[tuple[float, np.ndarray]] = []
+        session.client.watch(PoseStamped, "/probe/pose", qos.RELIABLE,
+                             lambda m: poses.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
+                                                     np.array([m.pose.position.x, m.pose.position.y,
+                                                               m.pose.position.z]))))
+        navigator = next(n for n in graph.nodes if n.spec.label == "navigator")
+        killed_at = session.sim_s
+        os.killpg(navigator.process.pid, signal.SIGKILL)
+        navigator.process.wait(timeout=30)
+        with pytest.raises(NodeDied, match="navigator"):
+            graph.check()
+        # a session wait reports it too
+        with pytest.raises(NodeDied, match="navigator"):
+            session.client.wait(lambda: False, "anything", 5.0)
+        wait_for(lambda: session.controller.get("state") == "stopped"
+                 and "target" in session.controller.get("stale_inputs", ""), "the controller stopped (stale target)")
+        wait_for(lambda: session.sim_s > killed_at + WATCHDOG_S + 1.0, "sim time to pass")
+    # the last target came at most at killed_at (+ one /clock tick); the controller's watchdog stops
+    # the arm WATCHDOG_S later; let the arm's deceleration take one more 0.1 s (the acceleration clamp)
+    after = [(t, p) for t, p in poses if t >= killed_at + WATCHDOG_S + 0.1]
+    assert after and after[-1][0] > after[0][0] + 0.5, "no poses recorded after the kill"
+    moved = max(np.linalg.norm(p - after[0][1]) for _, p in after)
+    assert moved < 2e-4, f"the probe moved {moved * 1e3:.2f} mm after the watchdog time"
