@@ -1,0 +1,99 @@
+"""usscan evaluate: Table I and the Wilson interval, the judging of a scan (no ROS); and the command on
+two placements with both learned methods headless (one graph start), writing results.json with the
+required fields, the table, the report and the plots."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from us_sim_bridge.scenario import generate_scenarios, save_scenarios
+from usscan.scan.closed_loop import expert_training_set, fit_models
+from usscan.scan.outcome import ScanRecord, judge
+from usscan.scan.table import table_markdown, table_one, wilson_interval
+
+REQUIRED = ("scenario", "method", "success", "reason", "peak_force_n", "duration_s", "final_lateral_mm",
+            "final_elevation_mm", "path_length_mm")
+DOWN = np.diag([1.0, -1.0, -1.0])  # probe z (the beam) along world -z
+
+
+def test_wilson_interval():
+    low, high = wilson_interval(12, 15)  # the paper's 80 %
+    assert low == pytest.approx(0.5481, abs=1e-4) and high == pytest.approx(0.9295, abs=1e-4)
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+    assert all(np.isnan(wilson_interval(0, 0)))
+    with pytest.raises(ValueError):
+        wilson_interval(3, 2)
+
+
+def test_table_one_groups_the_first_trials_per_method():
+    trials = [{"method": m, "success": i % 3 != 0} for i in range(15) for m in ("interval", "servo")]
+    rows = table_one(trials, ("interval", "servo"))
+    assert rows[0].groups[9].successes == 6 and rows[0].groups[12].successes == 8
+    assert rows[0].groups[15].successes == 10 and rows[0].all.trials == 15
+    assert table_one(trials[:20], ("interval",))[0].groups[12] is None  # fewer than 12 trials: no group
+    assert "| interval | 6/9 (67 %) | 8/12 (67 %) | 10/15 (67 %) | 10/15 (67 %) |" in table_markdown(rows)
+
+
+def record(**changes) -> ScanRecord:
+    """A centred scan at 5 N with the seroma 1 mm off the centre line; weight compensated readings."""
+    t = np.linspace(0.0, 10.0, 101)
+    gravity_z = -0.651 * 9.81  # the tool's weight as the sensor reads it, probe pointing down
+    base = dict(start_s=0.0, end_s=10.0, state="centred", reason="none", pose_t=list(t),
+                positions=[np.array([0.5 + 0.001 * k, 0.0, 0.2]) for k in range(101)],
+                wrench_t=list(t), wrenches=[np.array([0, 0, 5.0 + gravity_z, 0, 0, 0])] * 101,
+                wrench_rotations=[DOWN] * 101, force_setpoint_n=5.0, seroma_probe_m=np.array([1e-3, -2e-3, 0.02]),
+                visible=True, wall_s=20.0)
+    base.update(changes)
+    return ScanRecord(**base)
+
+
+def test_judge_from_the_ground_truth():
+    trial = judge("s1", "servo", record())
+    assert trial.success and trial.reason == "none", trial
+    assert trial.final_force_n == pytest.approx(5.0, abs=1e-6) and trial.peak_force_n == pytest.approx(5.0, abs=1e-6)
+    assert trial.path_length_mm == pytest.approx(100.0) and trial.final_lateral_mm == pytest.approx(1.0)
+    assert trial.real_time_factor == pytest.approx(0.5)
+    assert judge("s1", "servo", record(seroma_probe_m=np.array([4e-3, 0, 0.02]))).reason == "centred_off_target"
+    assert not judge("s1", "servo", record(visible=False)).success
+    assert not judge("s1", "servo", record(force_limit_fault=True)).success
+    assert not judge("s1", "servo", record(force_setpoint_n=8.0)).success  # 3 N off the set force
+    failed = judge("s1", "servo", record(state="failed", reason="lost"))
+    assert not failed.success and failed.reason == "lost"
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_evaluate_two_placements_both_methods(tmp_path, monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(60 + os.getpid() % 30))
+    monkeypatch.setenv("US_SCAN_RUN_DIR", str(tmp_path / "graphs"))
+    save_scenarios(tmp_path / "scenarios.json", generate_scenarios(2, seed=7000))
+    arrays, durations = expert_training_set(generate_scenarios(25, seed=1000), seed=2000)
+    (tmp_path / "models").mkdir()
+    for name, model in fit_models(arrays, durations).items():
+        model.save(tmp_path / "models" / f"{name}.npz")
+    out = tmp_path / "eval"
+    done = subprocess.run([sys.executable, "-m", "usscan", "evaluate", "--scenarios", str(tmp_path / "scenarios.json"),
+                           "--models", str(tmp_path / "models"), "--method", "both", "--out", str(out),
+                           "--no-progress"], capture_output=True, text=True, timeout=1200)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stderr.count("starting 5 nodes") == 1  # one graph start for all trials
+    results = json.loads((out / "results.json").read_text())
+    trials = results["trials"]
+    assert [(t["scenario"], t["method"]) for t in trials] == [("s001", "iprompt"), ("s001", "interval"),
+                                                             ("s002", "iprompt"), ("s002", "interval")]
+    for t in trials:
+        assert all(key in t for key in REQUIRED), t
+        assert isinstance(t["success"], bool) and (t["reason"] == "none") == t["success"]
+        assert not t["force_limit_hit"]
+    assert [row["method"] for row in results["table"]] == ["iprompt", "interval"]
+    assert all(row["all"]["trials"] == 2 for row in results["table"])
+    report = (out / "report.md").read_text()
+    assert "## Table I" in report and "| interval |" in report and "95 % interval" in report
+    assert (out / "summary.png").stat().st_size > 10_000
+    assert len(list((out / "plots").glob("*.png"))) == 4 and len(list((out / "series").glob("*.json"))) == 4
+    assert "| method | first 9 | first 12 | first 15 | all |" in done.stdout
