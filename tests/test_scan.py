@@ -1,0 +1,86 @@
+"""usscan scan headless (the whole graph in this private namespace) on one placement.
+
+Models: fitted in memory on kinematic-expert demonstrations with the dataset's exact columns
+(`usscan.scan.closed_loop.expert_training_set`), saved as ``usscan train`` names them. The servo is
+run twice on the same placement and must give the same outcome (it succeeds there at real-time
+factors 0.5, 1 and 2 on this machine: the outcome does not hinge on the graph's timing); the interval
+iProMP must run to an outcome with the force limit held (its success is not asserted: it is not yet
+reliable, docs/navigation.md).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from us_sim_bridge.scenario import generate_scenarios, save_scenarios
+from usscan.scan.closed_loop import expert_training_set, fit_models
+
+SCAN_TIMEOUT_S = 600.0
+PLACEMENT = 1  # of generate_scenarios(4, seed=7000)
+
+
+def scan(tmp_path, *args: str) -> tuple[subprocess.CompletedProcess, dict]:
+    out = tmp_path / f"trial_{len(list(tmp_path.glob('trial_*.json')))}.json"
+    done = subprocess.run([sys.executable, "-m", "usscan", "scan", "--scenario", str(tmp_path / "scenarios.json"),
+                           "--index", str(PLACEMENT), "--models", str(tmp_path / "models"), "--out", str(out),
+                           "--log-dir", str(tmp_path / "logs"), *args],
+                          capture_output=True, text=True, timeout=SCAN_TIMEOUT_S)
+    assert done.returncode in (0, 1), done.stdout + done.stderr
+    return done, json.loads(out.read_text())
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    path = tmp_path_factory.mktemp("scan")
+    save_scenarios(path / "scenarios.json", generate_scenarios(4, seed=7000))
+    arrays, durations = expert_training_set(generate_scenarios(25, seed=1000), seed=2000)
+    (path / "models").mkdir()
+    for name, model in fit_models(arrays, durations).items():
+        model.save(path / "models" / f"{name}.npz")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ROS_DOMAIN_ID", str(30 + os.getpid() % 50))
+        mp.setenv("US_SCAN_RUN_DIR", str(path / "graphs"))
+        yield path
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_the_servo_centres_the_same_way_twice(workdir):
+    outcomes = [scan(workdir, "--method", "servo") for _ in range(2)]
+    for done, trial in outcomes:
+        assert done.returncode == 0 and trial["success"], done.stdout + done.stderr
+        assert "SUCCESS" in done.stdout and "peak force" in done.stdout and "path" in done.stdout
+        assert trial["navigator_state"] == "centred" and not trial["force_limit_hit"]
+        assert abs(trial["final_lateral_mm"]) <= 3 and abs(trial["final_elevation_mm"]) <= 3
+        assert 0 < trial["peak_force_n"] < 20 and trial["path_length_mm"] > 1
+    first, second = (trial for _, trial in outcomes)
+    assert (first["success"], first["reason"]) == (second["success"], second["reason"])
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_the_interval_iprompt_runs_to_an_outcome_within_the_force_limit(workdir):
+    done, trial = scan(workdir, "--method", "interval")
+    assert trial["navigator_state"] in ("centred", "failed") and trial["method"] == "interval"
+    assert done.returncode == (0 if trial["success"] else 1)
+    assert not trial["force_limit_hit"] and trial["peak_force_n"] < 20
+    assert trial["duration_s"] <= 62.0
+    assert trial["series"]["position"] and trial["series"]["force_n"] and trial["series"]["alpha"]
+
+
+def test_bad_input_is_refused_before_any_node_starts(tmp_path):
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "usscan", "scan", *args], capture_output=True, text=True,
+                              timeout=60)
+
+    missing = run("--scenario", str(tmp_path / "none.json"), "--method", "servo")
+    assert missing.returncode == 2 and "no scenario file" in missing.stderr
+    save_scenarios(tmp_path / "two.json", generate_scenarios(2, seed=1))
+    assert "holds 2 scenarios" in run("--scenario", str(tmp_path / "two.json"), "--index", "2",
+                                      "--method", "servo").stderr
+    no_model = run("--scenario", str(tmp_path / "two.json"), "--method", "interval", "--models", str(tmp_path))
+    assert no_model.returncode == 2 and "no interval.npz" in no_model.stderr
