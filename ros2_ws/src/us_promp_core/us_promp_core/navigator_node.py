@@ -21,7 +21,8 @@ publication of the target conditioned on it, node clock), image_stamp_s) with ev
 Services: ``/scan/start``, ``/scan/stop`` (std_srvs/Trigger): start a scan from the current probe pose
 (the controller is switched to tracking), stop it (failed: stopped); the controller goes to hold
 when a scan ends; ``~/reset`` (std_srvs/Trigger): back to idle, no target. ``method`` and
-``model_path`` may change while no scan runs (the core is rebuilt).
+``model_path`` (set them together: ``set_parameters_atomically``) and ``timeout_s`` may change while
+no scan runs (the core is rebuilt).
 Bad messages (labels that do not match, NaN, a zero quaternion) are logged (throttled) and
 ignored; the node never dies of an input.
 """
@@ -58,6 +59,7 @@ METHODS = ("iprompt", "interval", "servo")
 MODEL_CLASS = {"iprompt": IProMP, "interval": IntervalIProMP}
 FEATURE_LABELS = ("area_m2", "centroid_lateral_m", "centroid_depth_m", "visible")
 MOMENT_LABELS = ("moment", "moment_normalised", "mean_confidence")
+REBUILD = ("method", "model_path", "timeout_s")  # parameters whose change rebuilds the core
 NEWEST_RELIABLE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 
 SPECS: tuple[ParameterSpec, ...] = (
@@ -167,15 +169,15 @@ class NavigatorNode(Node):
     def _validate(self, values: dict[str, Any]) -> None:
         if getattr(self, "core", None) is None:
             return  # start-up: the constructor builds the core (and reports what is wrong)
-        changing = values["method"] != self.parameters.values["method"] or \
-            values["model_path"] != self.parameters.values["model_path"]
+        changing = [n for n in REBUILD if values[n] != self.parameters.values[n]]
         if changing and self.core.state is ScanState.SCANNING:
-            raise ParameterError("method", "cannot change the method or the model while a scan runs (/scan/stop)")
+            raise ParameterError(changing[0], "cannot change the method, the model or the timeout while a scan runs "
+                                 "(/scan/stop first)")
         if changing:
             make_core(values)  # reads the file: refuses one that does not load
 
     def _apply(self, changes: dict[str, Any]) -> None:
-        if {"method", "model_path", "timeout_s"} & set(changes):
+        if set(REBUILD) & set(changes):
             self.core = make_core(self.parameters.values)
             self.method = self.parameters.values["method"]
             self._alpha_labels = self._dim_names()
