@@ -33,6 +33,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from us_common.geometry import Pose
 
@@ -88,6 +89,7 @@ class NavigatorConfig:
     lag_slowdown_m: tuple[float, float] = (0.002, 0.005)
     min_clock_rate: float = 0.2
     lateral_guard_m: float = 3.0e-3
+    beam_from_probe: bool = True
     area_drop: float = 0.6
     unseen_s: float = 0.3
     arrive_tolerance_m: float = 1.0e-3
@@ -228,7 +230,25 @@ class PrompNavigator(ScanMachine):
             if arrived or now - scan.settle_since > c.settle_timeout_s:
                 return self._begin_closing(now, features, probe, probe, new_image)
         goal = self._guarded(self._predicted_motion([tracker.phase(scan.path_t + c.lookahead_s)])[0], features, probe)
-        return Plan(motion_to_pose(scan.start, goal), self._path_rows(), scan.stage, diagnostics=self._numbers())
+        target = motion_to_pose(scan.start, goal)
+        if c.beam_from_probe:
+            target = Pose(target.position, self._beam_kept(probe, target.rotation))
+        return Plan(target, self._path_rows(), scan.stage, diagnostics=self._numbers())
+
+    def _beam_kept(self, probe: Pose, predicted: np.ndarray) -> np.ndarray:
+        """A target rotation with the probe's beam axis and the predicted lateral axis turned into its plane.
+
+        The machine adds its kept restoring tilt to every planned target; it is taken out here so that
+        the beam of the final target is the probe's (no tilt is commanded, none accumulates).
+        """
+        untilted = probe.rotation @ Rotation.from_rotvec([0.0, -self._tilt, 0.0]).as_matrix()
+        beam = untilted[:, 2]
+        lateral = predicted[:, 0] - beam * float(predicted[:, 0] @ beam)
+        norm = float(np.linalg.norm(lateral))
+        if norm < 1e-9:  # the predicted lateral axis along the beam: keep the probe's
+            return untilted
+        lateral /= norm
+        return np.column_stack([lateral, np.cross(beam, lateral), beam])
 
     def _guarded(self, goal: np.ndarray, features: Features, probe: Pose) -> np.ndarray:
         """The motion ``goal`` (6,) with its lateral offset from the probe within the guard of the centroid's."""
