@@ -51,6 +51,25 @@ def test_a_small_loss_passes_and_an_absolute_floor_applies():
     assert gate.assess(1.0, (1.0, 1.0, 1.0), float("nan"), 0.1).verdict is Verdict.POOR
 
 
+def test_a_long_poor_stretch_relearns_the_reference_and_a_short_gap_does_not():
+    gate = learned(QualityGate(QualityConfig(relearn_after_s=5.0)))
+    coupling = np.ones(64)
+    coupling[:30] = 0.0  # a gel gap on the left: poor
+    gap = summary(coupling)
+    for t in np.arange(1.0, 5.0, 0.1):  # 4 s: still poor, the reference kept
+        assert gate.assess(t, (t, t, t), *gap).verdict is Verdict.POOR
+    assert gate.assess(5.0, (5.0, 5.0, 5.0), *summary(np.ones(64))).good  # contact back: the stretch ends
+    for t in np.arange(5.1, 10.05, 0.1):
+        assert gate.assess(t, (t, t, t), *gap).verdict is Verdict.POOR
+    assert gate.relearned == 0
+    for t in np.arange(10.1, 11.0, 0.1):  # poor since 5.1 s: at 10.1 s the reference is learnt anew, here
+        gate.assess(t, (t, t, t), *gap)
+    assert gate.relearned == 1
+    assert gate.assess(11.0, (11.0, 11.0, 11.0), *gap).good
+    assert gate.reference[0] == pytest.approx(gap[0])
+    assert gate.assess(11.1, (11.1, 11.1, 11.1), 0.01, 0.002).verdict is Verdict.POOR  # the floor still applies
+
+
 def test_reset_forgets_the_reference():
     gate = learned(QualityGate())
     assert gate.reference is not None

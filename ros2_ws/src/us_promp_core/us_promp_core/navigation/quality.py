@@ -13,7 +13,13 @@ j, lost) or falls (right side lost) against its value in good contact. The gate 
 of both from the first good images of the scan (the scan starts in contact).
 
 An image is poor when, relative to that reference, its mean confidence drops below
-``min_relative_confidence`` (or below ``min_confidence`` absolutely). Perception is stale when the
+``min_relative_confidence`` (or below ``min_confidence`` absolutely). The reference belongs to
+the part of the breast the scan started on: the coupling differs elsewhere (the surface's
+curvature and tilt under the face), so a stretch of poor images that lasts ``relearn_after_s``
+(far longer than the navigator's restoring needs to reach its largest tilt) makes the gate
+re-learn the reference from the next images, the absolute floor still applying. A real gel gap
+is poor for as long as the restoring can fix it; one that outlasts it is taken as the new
+contact rather than holding the scan until its timeout. Perception is stale when the
 newest features, confidence or probe pose are older than ``max_age_s``.
 """
 from __future__ import annotations
@@ -42,6 +48,7 @@ class QualityConfig:
         min_relative_confidence: a mean confidence below this fraction of the reference is poor.
         side_threshold: |m / m_ref - 1| above this names the side that lost contact.
         reference_samples: good images averaged into the reference.
+        relearn_after_s: poor images without a break this long (s) -> re-learn the reference.
     """
 
     max_age_s: float = 0.2
@@ -49,10 +56,11 @@ class QualityConfig:
     min_relative_confidence: float = 0.8
     side_threshold: float = 0.02
     reference_samples: int = 5
+    relearn_after_s: float = 5.0
 
     def __post_init__(self) -> None:
         if not (self.max_age_s > 0 and 0 <= self.min_confidence < 1 and 0 < self.min_relative_confidence <= 1
-                and self.side_threshold >= 0 and self.reference_samples >= 1):
+                and self.side_threshold >= 0 and self.reference_samples >= 1 and self.relearn_after_s > 0):
             raise ValueError(f"invalid QualityConfig {self}")
 
 
@@ -80,16 +88,22 @@ class Quality:
 
 
 class QualityGate:
-    """Judges each image against the reference of the scan's first good images (module docstring)."""
+    """Judges each image against the reference of the scan's first good images (module docstring).
+
+    Attributes:
+        relearned: how often this scan's reference was re-learnt after a long poor stretch.
+    """
 
     def __init__(self, config: QualityConfig = QualityConfig()) -> None:
         self.config = config
         self._reference: tuple[float, float] | None = None
         self._seen: list[tuple[float, float]] = []
+        self._poor_since: float | None = None
+        self.relearned = 0
 
     def reset(self) -> None:
         """Forget the reference (a new scan)."""
-        self._reference, self._seen = None, []
+        self._reference, self._seen, self._poor_since, self.relearned = None, [], None, 0
 
     @property
     def reference(self) -> tuple[float, float] | None:
@@ -128,7 +142,13 @@ class QualityGate:
         ref_conf, ref_ratio = self._reference
         relative = mean_confidence / ref_conf
         if relative >= c.min_relative_confidence:
+            self._poor_since = None
             return Quality(Verdict.GOOD, relative_confidence=relative)
+        self._poor_since = now if self._poor_since is None else self._poor_since
+        if now - self._poor_since >= c.relearn_after_s:  # this part of the breast couples less: its own reference
+            self._reference, self._seen, self._poor_since = None, [], None
+            self.relearned += 1
+            return self.assess(now, stamps, mean_confidence, moment_normalised)
         shift = ratio / ref_ratio - 1.0
         side = 0 if abs(shift) <= c.side_threshold else (-1 if shift > 0 else 1)
         where = {-1: "left (-x)", 1: "right (+x)", 0: "unknown"}[side]
