@@ -14,7 +14,7 @@ the navigator's method and model are parameters), each trial as ``usscan scan`` 
 
 A progress bar shows the trials done and the running success rate of each method. Exit code 0
 when every trial ran (whatever its outcome), 2 for bad input, 3 when a node died or a service
-never answered (the trials so far are written).
+never answered, 130 on Ctrl-C (in both cases the trials so far are written, report included).
 """
 from __future__ import annotations
 
@@ -156,6 +156,9 @@ def run(args: argparse.Namespace) -> int:
     except (NodeDied, GraphError) as exc:
         print(f"usscan evaluate: {exc}", file=sys.stderr)
         code = 3
+    except KeyboardInterrupt:
+        print("usscan evaluate: interrupted; writing the trials so far", file=sys.stderr)
+        code = 130
     settings["wall_s"] = time.monotonic() - started
     results = write_results(out, trials, methods, settings)
     report = write_report(out, trials, series, scenarios, methods, settings, not args.no_plots, hard_limit)
