@@ -38,6 +38,8 @@ class Command:
 
 
 COMMANDS: dict[str, Command] = {
+    "demo": Command("usscan.demo", "the whole story with small defaults: record demonstrations, train, scan new "
+                    "placements with both methods, print the success table"),
     "study": Command("usscan.study", "the paper's simulation study (Sec. V-A, Fig. 5): iProMP vs interval iProMP"),
     "render-dataset": Command("us_sim_bridge.render_dataset",
                               "render a labelled image set (BUSI layout) for a scenario file"),
