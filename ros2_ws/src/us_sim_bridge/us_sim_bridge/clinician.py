@@ -193,7 +193,19 @@ class HandCommand:
 
 
 def surface_point(sphere_centre: np.ndarray, radius_m: float, point: np.ndarray) -> np.ndarray:
-    """The point of a sphere radially above/below ``point`` (m, same frame)."""
+    """The point of a sphere radially above/below ``point``.
+
+    Args:
+        sphere_centre: the sphere's centre (3,) (m).
+        radius_m: the sphere's radius (m).
+        point: the point to project (3,) (m, the same frame as ``sphere_centre``).
+
+    Returns:
+        The point on the sphere along the ray from the centre through ``point`` (3,) (m, same frame).
+
+    Raises:
+        ValueError: ``point`` is at the sphere centre (no direction).
+    """
     d = np.asarray(point, dtype=float) - sphere_centre
     norm = float(np.linalg.norm(d))
     if norm < 1e-9:
@@ -215,10 +227,16 @@ def _roll_error(reference: np.ndarray, probe: np.ndarray) -> float:
 
 
 class Clinician:
-    """The hand and its state machine for one demonstration at a time; see the module docstring.
+    """The simulated clinician's hand and its state machine, for one demonstration at a time.
+
+    Each control period it returns the hand wrench (world frame, force at and torque about the probe
+    origin, N and N m) that pulls the probe along the reference of the expert's `SurfacePath`, the
+    admittance controller being in ``hand_guiding``; the hand law and the states (``idle`` ->
+    ``preparing`` -> ``guiding`` -> ``centred`` or ``failed``) are in the module docstring. Times
+    are seconds of the caller's clock (sim time in the node).
 
     Args:
-        params: gains, limits, tolerances.
+        params: gains, limits and tolerances of the hand (SI units).
     """
 
     def __init__(self, params: HandParams = HandParams()) -> None:
@@ -247,7 +265,12 @@ class Clinician:
 
     # ---------------------------------------------------------------- control
     def load(self, phantom: Phantom, path: SurfacePath) -> None:
-        """A new demonstration (the path of ``phantom``, phantom frame); ends any running one."""
+        """Load a new demonstration, ending any running one (back to ``idle``).
+
+        Args:
+            phantom: the phantom the path lies on.
+            path: the expert's path (phantom frame).
+        """
         self.phantom, self.path = phantom, path
         self.phase, self.reason = Phase.IDLE, FailReason.NONE
         self._clear()
@@ -412,6 +435,15 @@ def plan_demonstration(scenario: Scenario, seed: int = 0, area: OperationArea = 
     """The phantom of ``scenario`` and its expert path, drawn from (the scenario's content, ``seed``).
 
     The same scenario and seed always give the same path, wherever the scenario comes from.
+
+    Args:
+        scenario: the scenario to demonstrate.
+        seed: extra seed of the path draw, combined with the scenario's own seed.
+        area: the operation area that places the phantom in ``world``.
+        style: the expert's speed, hesitation and wobble ranges.
+
+    Returns:
+        The scenario, its phantom and the expert path (phantom frame).
     """
     rng = np.random.default_rng(np.random.SeedSequence([scenario_seed(scenario), int(seed)]))
     phantom = scenario.phantom(area)
@@ -420,9 +452,18 @@ def plan_demonstration(scenario: Scenario, seed: int = 0, area: OperationArea = 
 
 def path_deviation(path: SurfacePath, phantom: Phantom, positions_world: np.ndarray,
                    samples: int = 4001) -> np.ndarray:
-    """Distance (m) of each probe position (n, 3) world to the expert path, on the breast surface.
+    """Distance (m) of each probe position to the expert path, on the breast surface.
 
-    Both are projected radially onto the sphere; the path is sampled at ``samples`` times.
+    Both are projected radially onto the sphere before the distance is taken.
+
+    Args:
+        path: the expert path (phantom frame).
+        phantom: the phantom the path lies on (gives its pose in ``world``, centre and radius).
+        positions_world: probe positions (n, 3) (m, world frame).
+        samples: the number of times the path is sampled at, evenly over its duration.
+
+    Returns:
+        The distance of each position to the nearest path sample (n,) (m).
     """
     centre, radius = phantom.base_center_world, phantom.radius_m
     times = np.linspace(0.0, path.duration_s, samples)

@@ -31,7 +31,20 @@ import numpy as np
 
 @dataclass(frozen=True)
 class ContactParams:
-    """Tissue contact law (SI units): see the module docstring."""
+    """Parameters of the tissue contact law (Hunt-Crossley normal force, regularised Coulomb friction).
+
+    Args:
+        stiffness_n_per_m_1_5: k in F = k d^1.5 (N/m^1.5, > 0).
+        exponent: the exponent of the indentation d (in [1, 3]).
+        damping_s_per_m: c, the Hunt-Crossley damping: relative force per (m/s) of indentation rate
+            (s/m, >= 0).
+        friction_coefficient: mu of the probe on gel-covered skin (>= 0).
+        slip_velocity_m_s: v_eps, the friction regularisation (m/s, > 0): full friction above a few
+            mm/s.
+
+    Raises:
+        ValueError: a parameter is not finite or is out of its range.
+    """
 
     stiffness_n_per_m_1_5: float = 3.0e4  # k in F = k d^1.5
     exponent: float = 1.5
@@ -54,13 +67,32 @@ class ContactParams:
 
 def static_normal_force(indentation_m: float | np.ndarray, params: ContactParams = ContactParams()
                         ) -> float | np.ndarray:
-    """Normal force at rest (N) for an indentation (m); 0 when not in contact."""
+    """Normal force at rest (N) for an indentation (m); 0 when not in contact.
+
+    Args:
+        indentation_m: the indentation (m, > 0 in contact; negative values give 0), scalar or array.
+        params: the contact law.
+
+    Returns:
+        k d^exponent (N), the shape of ``indentation_m``.
+    """
     d = np.clip(indentation_m, 0.0, None)
     return params.stiffness_n_per_m_1_5 * d**params.exponent
 
 
 def indentation_for_force(force_n: float, params: ContactParams = ContactParams()) -> float:
-    """The static indentation (m) that gives a normal force (N): the inverse of `static_normal_force`."""
+    """The static indentation (m) that gives a normal force (N): the inverse of `static_normal_force`.
+
+    Args:
+        force_n: the normal force (N, finite, >= 0).
+        params: the contact law.
+
+    Returns:
+        The indentation (m).
+
+    Raises:
+        ValueError: ``force_n`` is not finite or is negative.
+    """
     if not (np.isfinite(force_n) and force_n >= 0):
         raise ValueError(f"force must be a finite number >= 0 N, got {force_n!r}")
     return float((force_n / params.stiffness_n_per_m_1_5) ** (1.0 / params.exponent))
@@ -79,6 +111,7 @@ class FaceContact:
 
     @property
     def in_contact(self) -> bool:
+        """True when the face is pressed into the tissue (indentation > 0)."""
         return self.indentation_m > 0.0
 
 
@@ -86,8 +119,18 @@ def face_sphere_contact(face_center: np.ndarray, face_rotation: np.ndarray, half
                         half_thickness_m: float, sphere_radius_m: float) -> FaceContact:
     """Contact of the probe face (pose in the phantom frame) with the hemisphere at the origin.
 
-    ``face_rotation`` columns are the probe axes in the phantom frame. Points below the table
-    (z < 0) carry no tissue: a contact point there counts as a gap.
+    Points below the table (z < 0) carry no tissue: a contact point there counts as a gap.
+
+    Args:
+        face_center: the probe origin, the face centre (3,) (m, phantom frame).
+        face_rotation: the probe rotation (3, 3): its columns are the probe axes in the phantom frame.
+        half_width_m: half the face's extent along x_probe (m).
+        half_thickness_m: half the face's extent along y_probe (m).
+        sphere_radius_m: the breast radius R (m).
+
+    Returns:
+        The contact point q (the face point closest to the centre), the outward normal and the
+        indentation R - |q| (m, > 0 in contact).
     """
     c = np.asarray(face_center, dtype=float)
     rot = np.asarray(face_rotation, dtype=float)
@@ -108,7 +151,13 @@ def contact_force(contact: FaceContact, point_velocity: np.ndarray,
                   params: ContactParams = ContactParams()) -> np.ndarray:
     """Force (N, phantom frame, 3) the tissue exerts on the probe at the contact point.
 
-    ``point_velocity`` is the velocity of the face at the contact point (m/s, phantom frame).
+    Args:
+        contact: the face contact (`face_sphere_contact`); out of contact the force is 0.
+        point_velocity: the velocity of the face at the contact point (3,) (m/s, phantom frame).
+        params: the contact law.
+
+    Returns:
+        The normal (Hunt-Crossley) plus friction force (3,) (N, phantom frame).
     """
     if not contact.in_contact:
         return np.zeros(3)

@@ -96,7 +96,16 @@ class SmoothNoise:
 
     @staticmethod
     def draw(rng: np.random.Generator, rms: float, frequency_hz: tuple[float, float]) -> "SmoothNoise":
-        """Random sinusoids whose sum has root-mean-square ``rms``."""
+        """Random sinusoids whose sum has root-mean-square ``rms``.
+
+        Args:
+            rng: the random generator (amplitude weights, frequencies, phases).
+            rms: the root-mean-square of the sum (the signal's units).
+            frequency_hz: (low, high) range the frequencies are drawn from (Hz).
+
+        Returns:
+            The smooth noise signal.
+        """
         weights = rng.uniform(0.5, 1.0, _WOBBLE_TERMS)
         amplitudes = rms * math.sqrt(2.0) * weights / np.linalg.norm(weights)
         return SmoothNoise(amplitudes, rng.uniform(*frequency_hz, _WOBBLE_TERMS),
@@ -207,7 +216,18 @@ def _progress_profile(rng: np.random.Generator, style: ExpertStyle) -> tuple[np.
 
 def expert_path(phantom: Phantom, start: ProbeStart, rng: np.random.Generator,
                 style: ExpertStyle = ExpertStyle()) -> SurfacePath:
-    """The expert's path from ``start`` to the pose where the seroma is centred (phantom frame)."""
+    """The expert's path from ``start`` to the pose where the seroma is centred (phantom frame).
+
+    Args:
+        phantom: the phantom the path lies on.
+        start: the probe's start on the surface (rad).
+        rng: the random generator of the duration, progress profile and wobble.
+        style: the expert's duration, speed profile and wobble ranges; the duration is a whole
+            number of periods of ``style.rate_hz``.
+
+    Returns:
+        The surface path (phantom frame).
+    """
     start_rotation = phantom.probe_pose(start.polar_rad, start.azimuth_rad, start.roll_rad).rotation
     n0 = spherical_direction(start.polar_rad, start.azimuth_rad)
     n_goal = spherical_direction(*phantom.centred_probe_angles())
@@ -262,7 +282,15 @@ class Demonstration:
 
 
 def relative_motion(rotations: np.ndarray, positions_m: np.ndarray) -> np.ndarray:
-    """Poses (n, 3, 3), (n, 3) relative to the first one, in its frame: (n, 6) [translation m, rotation vector rad]."""
+    """Poses relative to the first one, in its frame.
+
+    Args:
+        rotations: probe rotations (n, 3, 3).
+        positions_m: probe positions (n, 3) (m, the frame of ``rotations``).
+
+    Returns:
+        (n, 6): [translation (m), rotation vector (rad)], both in the first pose's frame.
+    """
     r0, p0 = rotations[0], positions_m[0]
     translation = (positions_m - p0) @ r0
     rotvec = Rotation.from_matrix(np.einsum("ji,njk->nik", r0, rotations)).as_rotvec()
@@ -272,7 +300,20 @@ def relative_motion(rotations: np.ndarray, positions_m: np.ndarray) -> np.ndarra
 def demonstrate(phantom: Phantom, start: ProbeStart, rng: np.random.Generator,
                 style: ExpertStyle = ExpertStyle(), plane: ImagePlane = ImagePlane(),
                 name: str = "demo") -> Demonstration:
-    """Sample one expert demonstration at ``style.rate_hz``: poses, image features and robot motion."""
+    """Sample one expert demonstration at ``style.rate_hz``: poses, image features and robot motion.
+
+    Args:
+        phantom: the phantom to scan.
+        start: the probe's start on the surface (rad).
+        rng: the random generator of the path.
+        style: the expert's timing and wobble ranges.
+        plane: the image plane the features are taken in.
+        name: the demonstration's name.
+
+    Returns:
+        The demonstration: times (s), angles (rad), probe poses in the phantom frame and in
+        ``world`` (m), image features, motion relative to the first pose and the path.
+    """
     path = expert_path(phantom, start, rng, style)
     times = path.sample_times(style.rate_hz)
     rotations = path.rotations(times)
@@ -295,7 +336,20 @@ def demonstrate(phantom: Phantom, start: ProbeStart, rng: np.random.Generator,
 
 def demonstrate_scenarios(scenarios: list[Scenario], seed: int, style: ExpertStyle = ExpertStyle(),
                           plane: ImagePlane = ImagePlane()) -> list[Demonstration]:
-    """One demonstration per scenario; scenario i always gets the same draw for the same seed."""
+    """One demonstration per scenario; scenario i always gets the same draw for the same seed.
+
+    Args:
+        scenarios: the scenarios (non-empty); each names its demonstration.
+        seed: the seed from which each scenario's generator is spawned.
+        style: the expert's timing and wobble ranges.
+        plane: the image plane the features are taken in.
+
+    Returns:
+        The demonstrations, in the order of ``scenarios``.
+
+    Raises:
+        ValueError: ``scenarios`` is empty.
+    """
     if not scenarios:
         raise ValueError("no scenarios to demonstrate")
     children = np.random.SeedSequence(seed).spawn(len(scenarios))

@@ -39,7 +39,16 @@ def rotation_vector(rotation: np.ndarray) -> np.ndarray:
 
 
 def link_pose(client: int, body: int, link: int) -> tuple[np.ndarray, np.ndarray]:
-    """World position (3,) and rotation (3, 3) of a link's URDF frame."""
+    """World position (3,) and rotation (3, 3) of a link's URDF frame.
+
+    Args:
+        client: the PyBullet physics client id.
+        body: the body id.
+        link: the link index.
+
+    Returns:
+        (position (3,) m, rotation (3, 3)), world frame.
+    """
     state = pb.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=client)
     rot = np.array(pb.getMatrixFromQuaternion(state[5], physicsClientId=client)).reshape(3, 3)
     return np.array(state[4]), rot
@@ -60,11 +69,35 @@ def solve_link_pose(client: int, body: int, joints: list[int], link: int, target
                     seeds: list[np.ndarray], rest: np.ndarray, *, position_tol_m: float = 1e-4,
                     rotation_tol_rad: float = 1e-3, max_iterations: int = 300, damping: float = 0.02,
                     null_gain: float = 0.05, stall_iterations: int = 20) -> IkResult:
-    """Joint positions that put ``link`` at the target pose: the first seed (in the given order)
-    that converges, else the smallest residual over all seeds.
+    """Joint positions that put ``link`` at the target pose (damped least squares, from several seeds).
 
-    ``joints`` are all the movable joints of ``body`` (PyBullet's Jacobian spans exactly them).
-    The body's joints are left at the returned solution.
+    The result is the first seed (in the given order) that converges, else the one of smallest
+    residual over all seeds. The body's joints are left at the returned solution.
+
+    Args:
+        client: the PyBullet physics client id.
+        body: the body id.
+        joints: all the movable joints of ``body`` (PyBullet's Jacobian spans exactly them).
+        link: the link index to place.
+        target_position: the link's target position (3,) (m, world frame).
+        target_rotation: the link's target rotation (3, 3) (world frame).
+        lower: lower joint limits (rad); iterates are clipped to them.
+        upper: upper joint limits (rad).
+        seeds: the start postures (at least one), tried in order.
+        rest: the rest posture the null-space step pulls towards (rad).
+        position_tol_m: the position error to converge (m).
+        rotation_tol_rad: the rotation error to converge (rad).
+        max_iterations: iterations per seed (integer >= 1).
+        damping: the damping of the least-squares step.
+        null_gain: the gain of the rest-posture pull in the exact null space.
+        stall_iterations: iterations without a 0.1 % improvement after which a seed is given up
+            (joint limit, out of reach).
+
+    Returns:
+        The joint positions (rad), the remaining errors (m, rad) and whether they converged.
+
+    Raises:
+        ValueError: no seed, or ``max_iterations`` is not an integer >= 1.
     """
     if len(seeds) == 0:
         raise ValueError("solve_link_pose needs at least one seed posture")

@@ -99,17 +99,42 @@ class Phantom:
 
     # --- surface --------------------------------------------------------------------------
     def surface_point(self, polar_rad: float, azimuth_rad: float) -> np.ndarray:
-        """Point on the hemisphere (phantom frame, m)."""
+        """Point on the hemisphere (phantom frame, m).
+
+        Args:
+            polar_rad: the polar angle from +z (rad).
+            azimuth_rad: the azimuth about z (rad).
+
+        Returns:
+            The surface point (3,) (m, phantom frame).
+        """
         return self.radius_m * spherical_direction(polar_rad, azimuth_rad)
 
     def probe_pose(self, polar_rad: float, azimuth_rad: float, roll_rad: float,
                    indentation_m: float = 0.0) -> Pose:
-        """Probe frame in the phantom frame, face on the surface (pressed in by ``indentation_m``)."""
+        """Probe frame in the phantom frame, face on the surface (pressed in by ``indentation_m``).
+
+        Args:
+            polar_rad: the polar angle of the contact point from +z (rad).
+            azimuth_rad: its azimuth about z (rad).
+            roll_rad: the roll about the beam (rad; see `probe_pose_on_sphere`).
+            indentation_m: how far the face is pressed in along the beam (m).
+
+        Returns:
+            The probe pose in the phantom frame.
+        """
         return probe_pose_on_sphere(self.radius_m - indentation_m, polar_rad, azimuth_rad, roll_rad)
 
     def probe_pose_world(self, polar_rad: float, azimuth_rad: float, roll_rad: float,
                          indentation_m: float = 0.0) -> Pose:
-        """Probe frame in ``world``."""
+        """Probe frame in ``world``.
+
+        Args:
+            polar_rad, azimuth_rad, roll_rad, indentation_m: as for `probe_pose`.
+
+        Returns:
+            The probe pose in ``world``.
+        """
         return self.pose_in_world.compose(self.probe_pose(polar_rad, azimuth_rad, roll_rad, indentation_m))
 
     def centred_probe_angles(self) -> tuple[float, float]:
@@ -127,7 +152,16 @@ class Phantom:
     # --- image features -------------------------------------------------------------------
     def section(self, probe_in_phantom: Pose, plane: ImagePlane = ImagePlane(),
                 samples: int = 512) -> SeromaSection:
-        """The seroma section seen by a probe at ``probe_in_phantom`` (perfect segmentation)."""
+        """The seroma section seen by a probe at ``probe_in_phantom`` (perfect segmentation).
+
+        Args:
+            probe_in_phantom: the probe frame in the phantom frame.
+            plane: the image plane (aperture and depth, m).
+            samples: lateral strips the section is integrated over (see `section_of_sphere`).
+
+        Returns:
+            The section's area, centroid and visibility.
+        """
         return section_of_sphere(
             probe_in_phantom.inverse_transform_point(self.seroma_center),
             self.seroma_radius_m, plane, samples,
@@ -135,7 +169,15 @@ class Phantom:
 
 
 def spherical_direction(polar_rad: float, azimuth_rad: float) -> np.ndarray:
-    """Unit vector at a polar angle from +z and an azimuth about z (3,)."""
+    """Unit vector at a polar angle from +z and an azimuth about z (3,).
+
+    Args:
+        polar_rad: the polar angle from +z (rad).
+        azimuth_rad: the azimuth about z (rad).
+
+    Returns:
+        The unit vector (3,).
+    """
     sp = np.sin(polar_rad)
     return np.array([sp * np.cos(azimuth_rad), sp * np.sin(azimuth_rad), np.cos(polar_rad)])
 
@@ -144,8 +186,17 @@ def probe_pose_on_sphere(radius_m: float, polar_rad: float, azimuth_rad: float,
                          roll_rad: float) -> Pose:
     """Probe frame on a sphere centred at the origin: beam along the inward normal.
 
-    Roll 0 puts the lateral axis along the meridian, towards a larger polar angle; a positive
-    roll turns it about the beam axis (right-hand rule about +z_probe).
+    Roll 0 puts the lateral axis along the meridian, towards a larger polar angle; a positive roll
+    turns it about the beam axis (right-hand rule about +z_probe).
+
+    Args:
+        radius_m: the sphere's radius (m): the distance of the probe origin from the centre.
+        polar_rad: the polar angle of the probe origin from +z (rad).
+        azimuth_rad: its azimuth about z (rad).
+        roll_rad: the roll about the beam (rad).
+
+    Returns:
+        The probe pose in the sphere's frame.
     """
     n = spherical_direction(polar_rad, azimuth_rad)
     e_polar = np.array([np.cos(polar_rad) * np.cos(azimuth_rad),
@@ -164,8 +215,18 @@ def section_of_sphere(center_in_probe: np.ndarray, radius_m: float, plane: Image
                       samples: int = 512) -> SeromaSection:
     """Section of a sphere (centre in the probe frame) by the image plane, clipped to the view.
 
-    The circle of the section is integrated column by column over ``samples`` lateral strips
-    (area error well below 0.1 % for a 12 mm seroma at the default of 512).
+    The circle of the section is integrated column by column over ``samples`` lateral strips (area
+    error well below 0.1 % for a 12 mm seroma at the default of 512).
+
+    Args:
+        center_in_probe: the sphere's centre (3,) (m, probe frame).
+        radius_m: the sphere's radius (m).
+        plane: the image plane (aperture and depth, m).
+        samples: the number of lateral strips.
+
+    Returns:
+        The visible section's area (m^2), centroid (lateral, depth; m), whether any of it is in
+        view, and the area of the full section (m^2).
     """
     cx, cy, cz = (float(v) for v in center_in_probe)
     if abs(cy) >= radius_m:

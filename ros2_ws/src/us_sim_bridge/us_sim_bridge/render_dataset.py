@@ -109,7 +109,16 @@ def _slerp(a: np.ndarray, b: np.ndarray, u: float) -> np.ndarray:
 
 
 def frame_poses(scenario: Scenario, options: DatasetOptions, rng: np.random.Generator) -> list[FramePose]:
-    """The frames of one scenario: the start, then points along the way to the centred pose."""
+    """The frames of one scenario: the start, then points along the way to the centred pose.
+
+    Args:
+        scenario: the scenario (its phantom and probe start).
+        options: frames per scenario and the jitter / partial-contact ranges.
+        rng: the random generator of the jitter.
+
+    Returns:
+        ``options.per_scenario`` frame poses, the first at the start pose.
+    """
     phantom = scenario.phantom()
     start = scenario.probe_start
     start_dir = _unit(start.polar_rad, start.azimuth_rad)
@@ -140,7 +149,16 @@ def frame_poses(scenario: Scenario, options: DatasetOptions, rng: np.random.Gene
 
 def scenario_params(options: DatasetOptions, rng: np.random.Generator, base: RenderParams = RenderParams()
                     ) -> RenderParams:
-    """The render parameters of one scenario (one scanner setting per patient)."""
+    """The render parameters of one scenario (one scanner setting per patient).
+
+    Args:
+        options: the gain, dynamic range and noise ranges (dB, re tissue).
+        rng: the random generator of the draw.
+        base: the parameters the draw starts from.
+
+    Returns:
+        ``base`` with a drawn gain, dynamic range and noise amplitude.
+    """
     return replace(base,
                    gain_db=base.gain_db + float(rng.uniform(-options.gain_jitter_db, options.gain_jitter_db)),
                    dynamic_range_db=float(rng.uniform(*options.dynamic_range_db)),
@@ -158,7 +176,17 @@ def _gel_gap(width: int, columns: int) -> np.ndarray:
 
 def render_frame(renderer: UltrasoundRenderer, phantom: Phantom, frame: FramePose, rng: np.random.Generator
                  ) -> RenderResult:
-    """One frame at a `FramePose` (gel gaps multiply the contact coupling)."""
+    """One frame at a `FramePose` (gel gaps multiply the contact coupling).
+
+    Args:
+        renderer: the scenario's renderer.
+        phantom: the scenario's phantom.
+        frame: where the frame is taken and its partial-contact setting.
+        rng: the random generator of the electronic noise.
+
+    Returns:
+        The rendered image and its seroma mask.
+    """
     pose = frame.pose(phantom)
     coupling = None
     if frame.gel_gap_columns:
@@ -219,7 +247,21 @@ class _Progress:
 
 def render_dataset(scenarios: list[Scenario], out: Path, options: DatasetOptions = DatasetOptions(),
                    plane: ImagePlane = ImagePlane(), progress: bool = True) -> list[dict]:
-    """Render the set into ``out``; returns the label rows (also written to labels.csv)."""
+    """Render the set into ``out`` (BUSI layout: name.png + name_mask.png, and labels.csv).
+
+    Args:
+        scenarios: the scenarios to render.
+        out: the output folder (created; previous images cleared).
+        options: frames per scenario and the augmentation ranges.
+        plane: the image plane.
+        progress: print a progress line.
+
+    Returns:
+        The label rows (also written to labels.csv).
+
+    Raises:
+        OSError: an image could not be written.
+    """
     out.mkdir(parents=True, exist_ok=True)
     _clear_previous(out)
     total = len(scenarios) * options.per_scenario
@@ -251,6 +293,7 @@ def render_dataset(scenarios: list[Scenario], out: Path, options: DatasetOptions
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add this command's options to ``parser``."""
     d = DatasetOptions()
     parser.add_argument("--scenarios", required=True, type=Path, help="scenario file (JSON, format version 1)")
     parser.add_argument("--out", required=True, type=Path, help="output folder (BUSI layout: name.png + name_mask.png)")
@@ -285,6 +328,7 @@ def options_from_args(args: argparse.Namespace) -> DatasetOptions:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run the command with the parsed ``args``; returns the exit code (0 on success)."""
     options = options_from_args(args)
     scenarios = load_scenarios(args.scenarios)
     plane = ImagePlane()

@@ -115,7 +115,19 @@ def _section(obj: dict, key: str, where: str) -> dict:
 
 
 def scenario_from_json(obj: Any, where: str, area: OperationArea = OperationArea()) -> Scenario:
-    """Parse and check one scenario object; ``where`` names it in error messages."""
+    """Parse and check one scenario object.
+
+    Args:
+        obj: the decoded JSON object.
+        where: names the object in error messages.
+        area: the operation area the breast centre must lie in.
+
+    Returns:
+        The scenario.
+
+    Raises:
+        ValueError: a field is missing, of the wrong type or out of its range (named in the message).
+    """
     if not isinstance(obj, dict):
         raise ValueError(f"{where}: must be an object, got {type(obj).__name__}")
     name = obj.get("name")
@@ -157,7 +169,19 @@ def scenario_from_json(obj: Any, where: str, area: OperationArea = OperationArea
 
 def scenarios_from_json(doc: Any, source: str = "scenario file",
                         area: OperationArea = OperationArea()) -> list[Scenario]:
-    """Parse and check a whole scenario document."""
+    """Parse and check a whole scenario document.
+
+    Args:
+        doc: the decoded JSON document ({"version": 1, "scenarios": [...]}).
+        source: names the document in error messages.
+        area: the operation area the breast centres must lie in.
+
+    Returns:
+        The scenarios, in file order.
+
+    Raises:
+        ValueError: wrong top level or version, no scenarios, an invalid scenario or duplicate names.
+    """
     if not isinstance(doc, dict):
         raise ValueError(f"{source}: top level must be an object with 'version' and 'scenarios'")
     if doc.get("version") != FORMAT_VERSION:
@@ -174,7 +198,19 @@ def scenarios_from_json(doc: Any, source: str = "scenario file",
 
 
 def load_scenarios(path: str | os.PathLike, area: OperationArea = OperationArea()) -> list[Scenario]:
-    """Read a scenario file; raises ValueError (or FileNotFoundError) naming the problem."""
+    """Read a scenario file.
+
+    Args:
+        path: the JSON file (format version 1).
+        area: the operation area the breast centres must lie in.
+
+    Returns:
+        The scenarios, in file order.
+
+    Raises:
+        ValueError: the file is not valid JSON or not a valid scenario document (naming the problem).
+        FileNotFoundError: the file does not exist.
+    """
     path = Path(path)
     try:
         doc = json.loads(path.read_text())
@@ -184,7 +220,12 @@ def load_scenarios(path: str | os.PathLike, area: OperationArea = OperationArea(
 
 
 def save_scenarios(path: str | os.PathLike, scenarios: list[Scenario]) -> None:
-    """Write a scenario file (format version 1)."""
+    """Write a scenario file (format version 1).
+
+    Args:
+        path: the JSON file to write.
+        scenarios: the scenarios to write.
+    """
     doc = {"version": FORMAT_VERSION, "scenarios": [s.to_json() for s in scenarios]}
     Path(path).write_text(json.dumps(doc, indent=1) + "\n")
 
@@ -214,7 +255,17 @@ class ScenarioRanges:
 
 def is_partly_visible(phantom: Phantom, start: ProbeStart, plane: ImagePlane = ImagePlane(),
                       max_visible_fraction: float = 0.6) -> bool:
-    """True when the start image shows some, but less than a fraction, of the seroma's largest section."""
+    """True when the start image shows some, but less than a fraction, of the seroma's largest section.
+
+    Args:
+        phantom: the phantom.
+        start: the probe's start on the surface (rad).
+        plane: the image plane.
+        max_visible_fraction: the visible area must be below this fraction of the largest section.
+
+    Returns:
+        Whether the seroma is visible but less than ``max_visible_fraction`` of it.
+    """
     section = phantom.section(phantom.probe_pose(start.polar_rad, start.azimuth_rad, start.roll_rad), plane)
     largest = math.pi * phantom.seroma_radius_m**2
     return section.visible and section.area_m2 < max_visible_fraction * largest
@@ -222,7 +273,21 @@ def is_partly_visible(phantom: Phantom, start: ProbeStart, plane: ImagePlane = I
 
 def random_scenario(rng: np.random.Generator, name: str, area: OperationArea = OperationArea(),
                     ranges: ScenarioRanges = ScenarioRanges(), plane: ImagePlane = ImagePlane()) -> Scenario:
-    """Draw one scenario whose probe start shows the seroma only partly."""
+    """Draw one scenario whose probe start shows the seroma only partly.
+
+    Args:
+        rng: the random generator.
+        name: the scenario's name.
+        area: the operation area the breast centre is drawn in.
+        ranges: the ranges of the breast, seroma and start offset (m, rad).
+        plane: the image plane (the seroma must be within its depth).
+
+    Returns:
+        The scenario.
+
+    Raises:
+        ValueError: no scenario with a partly visible start in 1000 draws (widen the ranges).
+    """
     for _ in range(1000):
         r_area = area.radius_m * math.sqrt(rng.uniform())
         phi = rng.uniform(-math.pi, math.pi)
@@ -270,8 +335,21 @@ def generate_scenarios(count: int, seed: int, area: OperationArea = OperationAre
                        accept: Callable[[Scenario], bool] | None = None) -> list[Scenario]:
     """``count`` random scenarios, the same for the same seed (and the same ``accept``).
 
-    ``accept`` (optional) keeps only the scenarios it returns True for, drawing again otherwise:
-    e.g. `us_sim_bridge.world.SimWorld.is_reachable` keeps only starts the arm can reach.
+    Args:
+        count: the number of scenarios (>= 1).
+        seed: the random seed.
+        area: the operation area the breast centres are drawn in.
+        ranges: the ranges of the breast, seroma and start offset (m, rad).
+        prefix: the name prefix (names are the prefix and a zero-padded index from 1).
+        accept: optional filter: keeps only the scenarios it returns True for, drawing again
+            otherwise; e.g. `us_sim_bridge.world.SimWorld.is_reachable` keeps only starts the arm
+            can reach.
+
+    Returns:
+        The scenarios.
+
+    Raises:
+        ValueError: ``count`` < 1, or no acceptable scenario in 100 draws.
     """
     if count < 1:
         raise ValueError(f"count must be >= 1, got {count}")

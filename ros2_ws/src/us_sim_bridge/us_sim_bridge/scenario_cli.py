@@ -8,6 +8,7 @@ from .scenario import generate_scenarios, load_scenarios, save_scenarios
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add this command's options to ``parser``."""
     parser.add_argument("--count", type=int, default=20, help="number of scenarios (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--prefix", default="s", help="scenario name prefix (default 's')")
@@ -17,6 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run the command with the parsed ``args``; returns the exit code (0 on success)."""
     accept = None
     if not args.no_reach_check:
         from .world import SimConfig, SimWorld

@@ -102,7 +102,16 @@ class SimNodeParams:
 def scenario_from_params(params: SimNodeParams, area: OperationArea) -> Scenario:
     """The scenario the parameters select: ``scenario_file`` [``scenario_index``], else drawn with ``seed``.
 
-    Raises ValueError (or FileNotFoundError) naming the problem.
+    Args:
+        params: the sim node's parameters (``scenario_file``, ``scenario_index``, ``seed``).
+        area: the operation area.
+
+    Returns:
+        The scenario.
+
+    Raises:
+        ValueError: an invalid scenario file or an out-of-range index (naming the problem).
+        FileNotFoundError: the scenario file does not exist.
     """
     path = params["scenario_file"]
     if path:

@@ -68,7 +68,13 @@ class RunnerConfig:
 
 
 class SimRunner:
-    """Steps a world with the latest inputs and keeps its clock; see the module docstring.
+    """Steps a world with the latest inputs, paces it to real time and keeps its sim clock.
+
+    Each `step` applies the latest joint velocity command (zero once older than
+    ``command_timeout_s``), releases the hand wrench once older than ``hand_wrench_timeout_s`` and
+    returns what is due for publishing; `run` repeats that paced to ``real_time_factor``. The sim
+    clock restarts with each `reset` but never goes back. Inputs may come from other threads (one
+    lock guards the world).
 
     Args:
         world: the world to drive (not yet reset: nothing steps before the first `reset`).
@@ -118,8 +124,15 @@ class SimRunner:
         return None if ok else f"need 7 finite joint velocities (rad/s), got {values.tolist()}; holding still"
 
     def set_hand_wrench(self, force_world, torque_world) -> str | None:
-        """The hand's wrench on the probe (N, N m; world frame, about the probe origin), held until
-        ``hand_wrench_timeout_s`` passes without a new one; returns why it was refused, or None."""
+        """Take the hand's wrench on the probe, held until ``hand_wrench_timeout_s`` passes without a new one.
+
+        Args:
+            force_world: the force (3,) (N, world frame, at the probe origin).
+            torque_world: the torque (3,) (N m, world frame, about the probe origin).
+
+        Returns:
+            Why it was refused (not six finite numbers), or None.
+        """
         values = np.concatenate([np.asarray(force_world, dtype=float), np.asarray(torque_world, dtype=float)])
         if values.shape != (6,) or not np.all(np.isfinite(values)):
             return f"need a finite force and torque, got {values.tolist()}"
@@ -201,7 +214,12 @@ class SimRunner:
             self._sleep(ahead)
 
     def run(self, stopped: Callable[[], bool], publish: Callable[[StepOutput], None]) -> None:
-        """Step, hand each output to ``publish`` and pace, until ``stopped()`` (waits for a reset)."""
+        """Step, hand each output to ``publish`` and pace, until ``stopped()`` (waits for a reset).
+
+        Args:
+            stopped: returns True to end the loop.
+            publish: called with each step's output.
+        """
         while not stopped():
             if not self._loaded:
                 self._sleep(0.01)

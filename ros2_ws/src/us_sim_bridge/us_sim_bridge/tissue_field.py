@@ -59,8 +59,17 @@ class TissueField:
         """Real and imaginary scatterer amplitudes on a plane grid, uniform in [-1, 1) (float32).
 
         The grid point (r, c) is ``origin + lateral_m[c] * lateral_axis + depth_m[r] * depth_axis``
-        (phantom frame, m, within ``_OFFSET`` voxels of the origin); arrays of shape
-        (len(depth_m), len(lateral_m)).
+        (phantom frame, m, within ``_OFFSET`` voxels of the origin).
+
+        Args:
+            origin: the grid origin (3,) (m, phantom frame).
+            lateral_axis: the unit lateral axis (3,) (phantom frame).
+            depth_axis: the unit depth axis (3,) (phantom frame).
+            lateral_m: lateral offsets of the columns (m).
+            depth_m: depth offsets of the rows (m).
+
+        Returns:
+            (real, imaginary) arrays of shape (len(depth_m), len(lateral_m)).
         """
         h = None
         for axis, prime in ((0, _P1), (1, _P2), (2, _P3)):
@@ -86,8 +95,16 @@ class TissueField:
                                 lateral_m: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
         """Zero-mean, unit-deviation smooth field on the same plane grid (float32).
 
-        Evaluated on a grid four times coarser and interpolated (the shortest wavelength spans
-        many pixels); ``lateral_m`` and ``depth_m`` must be evenly spaced.
+        Evaluated on a grid four times coarser and interpolated (the shortest wavelength spans many
+        pixels).
+
+        Args:
+            origin, lateral_axis, depth_axis: as for `scatterers` (phantom frame).
+            lateral_m: lateral offsets of the columns (m, evenly spaced).
+            depth_m: depth offsets of the rows (m, evenly spaced).
+
+        Returns:
+            The field, (len(depth_m), len(lateral_m)).
         """
         step = 4
         n_rows, n_cols = len(depth_m), len(lateral_m)

@@ -103,6 +103,14 @@ def column_indentation(phantom: Phantom, probe_in_phantom: Pose, plane: ImagePla
 
     The array element at lateral x sits at ``probe origin + x * x_probe``; its indentation is
     ``R - |point|`` (radial, phantom frame); points below the table are in air.
+
+    Args:
+        phantom: the phantom (its radius).
+        probe_in_phantom: the probe frame in the phantom frame.
+        plane: the image plane (the columns' lateral positions).
+
+    Returns:
+        The indentation per column (width_px,) (m).
     """
     x = plane.lateral_centres_m()
     points = probe_in_phantom.position[None, :] + x[:, None] * probe_in_phantom.rotation[:, 0][None, :]
@@ -111,7 +119,15 @@ def column_indentation(phantom: Phantom, probe_in_phantom: Pose, plane: ImagePla
 
 
 def coupling_from_indentation(indentation_m: np.ndarray, params: RenderParams) -> np.ndarray:
-    """Smoothstep from no coupling (gap of ``coupling_gap_m``) to full (``coupling_full_m`` pressed)."""
+    """Smoothstep from no coupling (gap of ``coupling_gap_m``) to full (``coupling_full_m`` pressed).
+
+    Args:
+        indentation_m: indentation per column (m, > 0 pressed in).
+        params: the render parameters (``coupling_gap_m``, ``coupling_full_m``).
+
+    Returns:
+        The coupling per column, in [0, 1].
+    """
     u = np.clip((np.asarray(indentation_m) + params.coupling_gap_m)
                 / (params.coupling_full_m + params.coupling_gap_m), 0.0, 1.0)
     return u * u * (3.0 - 2.0 * u)
@@ -157,10 +173,20 @@ class UltrasoundRenderer:
 
     def render(self, phantom: Phantom, probe_in_phantom: Pose, rng: np.random.Generator | None = None,
                coupling: np.ndarray | None = None) -> RenderResult:
-        """One frame of the probe at ``probe_in_phantom`` (the probe frame in the phantom frame).
+        """One frame of the probe at ``probe_in_phantom``.
 
-        ``coupling`` (per column, [0, 1]) overrides the contact-derived coupling (augmentation:
-        gel gaps); ``rng`` draws the electronic noise (None: no noise, a clean frame).
+        Args:
+            phantom: the phantom to image.
+            probe_in_phantom: the probe frame in the phantom frame.
+            rng: draws the electronic noise (None: no noise, a clean frame).
+            coupling: per column, [0, 1]; overrides the contact-derived coupling (augmentation: gel
+                gaps).
+
+        Returns:
+            The image and its seroma mask.
+
+        Raises:
+            ValueError: ``coupling`` does not have one value per column.
         """
         p = self.params
         plane = self.plane
@@ -318,10 +344,20 @@ def render(phantom: Phantom, probe_in_phantom: Pose, rng: np.random.Generator | 
            coupling: np.ndarray | None = None, tissue_seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Standalone use: (image uint8 (H, W), seroma mask bool (H, W)) of one frame.
 
-    ``probe_in_phantom`` is the probe frame in the phantom frame (`Phantom.probe_pose` gives poses
-    on the surface; pass ``indentation_m`` > 0 to press the probe in, which couples it); the
-    coupling follows from the pose unless given per column. Renderers are cached per
-    (params, plane, tissue_seed).
+    Renderers are cached per (params, plane, tissue_seed).
+
+    Args:
+        phantom: the phantom to image.
+        probe_in_phantom: the probe frame in the phantom frame (`Phantom.probe_pose` gives poses on
+            the surface; pass ``indentation_m`` > 0 to press the probe in, which couples it).
+        rng: draws the electronic noise (None: a clean frame).
+        params: the render parameters.
+        plane: the image plane.
+        coupling: per column, [0, 1]; default: from the pose.
+        tissue_seed: the seed of the tissue field.
+
+    Returns:
+        (image uint8 (H, W), seroma mask bool (H, W)).
     """
     result = _cached_renderer(params, plane, int(tissue_seed)).render(phantom, probe_in_phantom, rng, coupling)
     return result.image, result.mask

@@ -103,6 +103,7 @@ class ContactState:
 
     @property
     def in_contact(self) -> bool:
+        """True when the face is pressed into the tissue (indentation > 0)."""
         return self.indentation_m > 0.0
 
 
@@ -199,10 +200,18 @@ class SimWorld:
         self.close()
 
     def reset(self, scenario: Scenario | None = None, seed: int | None = None) -> Scenario:
-        """Fresh world for ``scenario`` (or the scenario drawn with ``seed``); returns it.
+        """Fresh world for ``scenario`` (or the scenario drawn with ``seed``).
 
-        Raises ValueError, leaving the current world as it was, when the scenario is invalid or
-        its start pose cannot be reached.
+        Args:
+            scenario: the scenario to load (checked again against the world's operation area).
+            seed: the seed to draw a scenario with, instead of ``scenario``.
+
+        Returns:
+            The scenario loaded.
+
+        Raises:
+            ValueError: not exactly one of ``scenario`` and ``seed``, an invalid scenario, or a start
+                pose that cannot be reached; the current world is left as it was.
         """
         if (scenario is None) == (seed is None):
             raise ValueError("reset needs exactly one of scenario or seed")
@@ -379,9 +388,14 @@ class SimWorld:
         self._target = np.zeros(7)
 
     def apply_hand_wrench(self, force_world, torque_world=(0.0, 0.0, 0.0)) -> None:
-        """Set the hand's wrench on the probe (N, N m; world frame, about the probe origin).
+        """Set the hand's wrench on the probe; it stays applied at every step until set again.
 
-        It stays applied at every step until set again (zeros release the probe).
+        Args:
+            force_world: the force (3,) (N, world frame, at the probe origin); zeros release the probe.
+            torque_world: the torque (3,) (N m, world frame, about the probe origin).
+
+        Raises:
+            ValueError: not two vectors of 3 finite numbers.
         """
         f = np.asarray(force_world, dtype=float)
         t = np.asarray(torque_world, dtype=float)
@@ -406,28 +420,34 @@ class SimWorld:
 
     @property
     def scenario(self) -> Scenario:
+        """The loaded scenario (RuntimeError before `reset`)."""
         self._require()
         return self._scenario
 
     @property
     def phantom(self) -> Phantom:
+        """The loaded scenario's phantom (RuntimeError before `reset`)."""
         self._require()
         return self._phantom
 
     @property
     def joint_names(self) -> tuple[str, ...]:
+        """The seven arm joint names (the order of every joint vector)."""
         return ARM_JOINT_NAMES
 
     @property
     def joint_lower_limits(self) -> np.ndarray:
+        """Lower arm joint limits (7,) (rad), a copy."""
         return self._ik_robot.lower.copy()
 
     @property
     def joint_upper_limits(self) -> np.ndarray:
+        """Upper arm joint limits (7,) (rad), a copy."""
         return self._ik_robot.upper.copy()
 
     @property
     def joint_velocity_limits(self) -> np.ndarray:
+        """Arm joint velocity limits (7,) (rad/s), a copy."""
         return self._ik_robot.velocity_limit.copy()
 
     def _joint_states(self) -> list:
@@ -485,8 +505,13 @@ class SimWorld:
                ) -> RenderResult:
         """Ultrasound frame at the current probe pose.
 
-        ``rng`` draws the electronic noise; by default the world's own generator (seeded by the
-        scenario at reset), so a run is reproducible frame by frame.
+        Args:
+            rng: draws the electronic noise; by default the world's own generator (seeded by the
+                scenario at reset), so a run is reproducible frame by frame.
+            coupling: per column, [0, 1]; default: from the contact.
+
+        Returns:
+            The image and its seroma mask.
         """
         self._require()
         return self._renderer.render(self._phantom, self.probe_pose_in_phantom(),
