@@ -89,7 +89,19 @@ def read_grey(path: Path) -> np.ndarray:
 
 
 def load_pair(image_path: Path, mask_paths: list[Path], name: str) -> LabelledImage:
-    """Read one image and the union of its masks."""
+    """Read one image and the union of its masks.
+
+    Args:
+        image_path: the grey image file.
+        mask_paths: its mask files (a pixel >= 128 in any of them is seroma); may be empty.
+        name: the sample's name (for messages).
+
+    Returns:
+        The labelled sample: uint8 image (H, W) and bool mask (H, W).
+
+    Raises:
+        ValueError: a mask's size differs from its image's.
+    """
     image = read_grey(image_path)
     mask = np.zeros(image.shape, dtype=bool)
     for mask_path in mask_paths:

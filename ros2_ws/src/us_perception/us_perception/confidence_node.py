@@ -51,7 +51,14 @@ def _check_settings(values: dict[str, Any]) -> None:
 
 
 class ConfidenceNode(Node):
-    """See the module docstring."""
+    """The ``confidence_node``: /us/image -> /us/confidence (32FC1) and /us/confidence_moment.
+
+    Maps each newest frame on a `ConfidenceStream`; bad frames are dropped with a throttled error.
+    Topics, QoS and parameters are in the module docstring.
+
+    Args:
+        **node_kwargs: passed to rclpy's ``Node`` (e.g. ``parameter_overrides``, ``context``).
+    """
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)

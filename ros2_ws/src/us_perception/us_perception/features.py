@@ -68,8 +68,14 @@ def largest_component(mask: np.ndarray) -> np.ndarray:
 def mask_features(mask: np.ndarray, pixel_spacing_m: float | tuple[float, float] | np.ndarray) -> MaskFeatures:
     """Area (m^2) and probe-frame centroid (m) of the mask's largest 8-connected component.
 
-    mask: 2-D bool or numeric (nonzero = seroma). pixel_spacing_m: scalar or (row_spacing_depth,
-    col_spacing_lateral), metres. Conventions in the module docstring.
+    Conventions in the module docstring.
+
+    Args:
+        mask: 2-D bool or numeric (nonzero = seroma).
+        pixel_spacing_m: scalar or (row_spacing_depth, col_spacing_lateral) (m).
+
+    Returns:
+        The area, centroid (lateral, depth) and visibility; zeros and not visible for an empty mask.
     """
     dy, dx = pixel_spacing(pixel_spacing_m)
     component = largest_component(mask)

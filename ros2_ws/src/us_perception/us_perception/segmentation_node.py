@@ -62,7 +62,15 @@ SPECS: tuple[ParameterSpec, ...] = (
 
 
 class SegmentationNode(Node):
-    """See the module docstring."""
+    """The ``segmentation_node``: /us/image -> /us/mask, /us/features and /us/seroma.
+
+    Segments each newest frame with a `Segmenter`, removes small components and publishes the mask's
+    features (the seroma point only when visible); bad frames are dropped with a throttled error.
+    Topics, QoS and parameters are in the module docstring.
+
+    Args:
+        **node_kwargs: passed to rclpy's ``Node`` (e.g. ``parameter_overrides``, ``context``).
+    """
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)

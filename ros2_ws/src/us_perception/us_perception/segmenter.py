@@ -41,7 +41,15 @@ def check_image(image: object) -> np.ndarray:
 
 
 def remove_small_components(mask: np.ndarray, min_area_px: int) -> np.ndarray:
-    """``mask`` without its 8-connected components of fewer than ``min_area_px`` pixels."""
+    """``mask`` without its 8-connected components of fewer than ``min_area_px`` pixels.
+
+    Args:
+        mask: the mask (H, W), bool.
+        min_area_px: the smallest component kept (pixels; <= 1 keeps all).
+
+    Returns:
+        The filtered mask (``mask`` itself when nothing is removed).
+    """
     if min_area_px <= 1 or not mask.any():
         return mask
     count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)

@@ -104,7 +104,15 @@ PSF_SCALE = (0.8, 1.3)  # factor on both PSF widths
 
 
 def random_render_params(rng: np.random.Generator, base: RenderParams = RenderParams()) -> RenderParams:
-    """``base`` with the `PARAM_RANGES` fields and the PSF size drawn at random."""
+    """``base`` with the `PARAM_RANGES` fields and the PSF size drawn at random.
+
+    Args:
+        rng: the random generator.
+        base: the parameters the draw starts from.
+
+    Returns:
+        The drawn render parameters (half of them with an anechoic seroma).
+    """
     values = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in PARAM_RANGES.items()}
     if rng.uniform() < 0.5:
         values["seroma_echogenicity"] = 0.0  # half the seromas are clean anechoic fluid
@@ -117,8 +125,15 @@ def random_render_params(rng: np.random.Generator, base: RenderParams = RenderPa
 def surface_step(polar_rad: float, azimuth_rad: float, heading_rad: float, arc_rad: float) -> tuple[float, float]:
     """(polar, azimuth) reached from a point of the unit sphere by a great-circle arc along a heading.
 
-    The heading is measured in the tangent plane from the direction of increasing polar angle
-    towards increasing azimuth.
+    Args:
+        polar_rad: the start's polar angle from +z (rad).
+        azimuth_rad: the start's azimuth about z (rad).
+        heading_rad: the heading in the tangent plane, from the direction of increasing polar angle
+            towards increasing azimuth (rad).
+        arc_rad: the arc length on the unit sphere (rad).
+
+    Returns:
+        (polar, azimuth) of the end point (rad).
     """
     n = np.array([math.sin(polar_rad) * math.cos(azimuth_rad), math.sin(polar_rad) * math.sin(azimuth_rad),
                   math.cos(polar_rad)])
@@ -131,7 +146,17 @@ def surface_step(polar_rad: float, azimuth_rad: float, heading_rad: float, arc_r
 
 
 def random_pose(phantom: Phantom, scenario: Scenario, spec: SimDataSpec, rng: np.random.Generator) -> Pose:
-    """One probe pose (probe frame in the phantom frame) drawn as the module docstring says."""
+    """One probe pose (probe frame in the phantom frame) drawn as the module docstring says.
+
+    Args:
+        phantom: the scenario's phantom.
+        scenario: the scenario (its probe start).
+        spec: the fractions and ranges of the draw (m, rad).
+        rng: the random generator.
+
+    Returns:
+        The probe pose in the phantom frame.
+    """
     u = rng.uniform()
     shallow = rng.uniform() < spec.shallow_fraction
     indentation = float(rng.uniform(*(spec.shallow_m if shallow else spec.indentation_m)))
@@ -147,7 +172,16 @@ def random_pose(phantom: Phantom, scenario: Scenario, spec: SimDataSpec, rng: np
 
 
 def gel_gap(width_px: int, rng: np.random.Generator, columns: tuple[float, float]) -> np.ndarray:
-    """Per-column coupling factor (W,): 0 over a run of columns at a random edge, a smooth ramp to 1."""
+    """Per-column coupling factor (W,): 0 over a run of columns at a random edge, a smooth ramp to 1.
+
+    Args:
+        width_px: the image width W (columns).
+        rng: the random generator.
+        columns: (low, high) fraction of the width the gap covers.
+
+    Returns:
+        The coupling factor per column (W,), in [0, 1].
+    """
     run = rng.uniform(*columns) * width_px
     ramp = max(2.0, 0.03 * width_px)
     c = np.arange(width_px, dtype=float)
@@ -159,7 +193,17 @@ def gel_gap(width_px: int, rng: np.random.Generator, columns: tuple[float, float
 
 def render_scenario(scenario: Scenario, spec: SimDataSpec, rng: np.random.Generator,
                     plane: ImagePlane = ImagePlane()) -> list[LabelledImage]:
-    """The ``poses_per_scenario`` labelled frames of one scenario."""
+    """The ``poses_per_scenario`` labelled frames of one scenario.
+
+    Args:
+        scenario: the scenario.
+        spec: the pose and gel-gap draws.
+        rng: the random generator (render parameters, poses, noise).
+        plane: the image plane.
+
+    Returns:
+        The labelled frames, grouped by the scenario's name.
+    """
     phantom = scenario.phantom()
     renderer = UltrasoundRenderer(random_render_params(rng), plane, tissue_seed=int(rng.integers(2**31)))
     out = []
@@ -176,7 +220,16 @@ def render_scenario(scenario: Scenario, spec: SimDataSpec, rng: np.random.Genera
 
 def render_samples(spec: SimDataSpec, progress: bool = True,
                    log: Callable[[str], Any] = print) -> list[LabelledImage]:
-    """Render the whole set (deterministic for a given spec)."""
+    """Render the whole set (deterministic for a given spec).
+
+    Args:
+        spec: the scenarios (a file or a count and seed) and the pose draws.
+        progress: show a progress bar.
+        log: prints the summary line.
+
+    Returns:
+        The labelled frames of every scenario.
+    """
     if spec.scenario_file is not None:
         scenarios = load_scenarios(spec.scenario_file)
     else:

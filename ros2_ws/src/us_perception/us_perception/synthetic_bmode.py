@@ -60,7 +60,18 @@ def _echogenicity(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarra
 
 
 def bmode_stream(n_frames: int, spec: StreamSpec = StreamSpec()) -> Iterator[np.ndarray]:
-    """Yield n_frames uint8 images (spec.height x spec.width) of a probe sliding laterally."""
+    """Yield n_frames uint8 images (spec.height x spec.width) of a probe sliding laterally.
+
+    Args:
+        n_frames: the number of frames (>= 0).
+        spec: the frame size, motion, speckle decorrelation, attenuation and contact loss.
+
+    Returns:
+        An iterator of uint8 frames (height, width).
+
+    Raises:
+        ValueError: a negative count, frames under 8 x 8 or a decorrelation outside [0, 1).
+    """
     if n_frames < 0:
         raise ValueError(f"n_frames must be >= 0, got {n_frames}")
     if spec.height < 8 or spec.width < 8:

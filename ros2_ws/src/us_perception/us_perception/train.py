@@ -53,7 +53,15 @@ CARD_MD = "model_card.md"
 
 # --- metrics ----------------------------------------------------------------------------------
 def dice_score(pred: np.ndarray, truth: np.ndarray) -> float:
-    """Dice 2|P n T| / (|P| + |T|) of two boolean masks; 1.0 when both are empty."""
+    """Dice 2|P n T| / (|P| + |T|) of two boolean masks; 1.0 when both are empty.
+
+    Args:
+        pred: the predicted mask.
+        truth: the true mask (the same shape).
+
+    Returns:
+        The Dice score in [0, 1].
+    """
     p, t = np.asarray(pred, bool), np.asarray(truth, bool)
     total = int(p.sum()) + int(t.sum())
     return 1.0 if total == 0 else 2.0 * float(np.logical_and(p, t).sum()) / total
@@ -78,11 +86,21 @@ class Evaluation:
     min_area_px: int
 
     def to_json(self) -> dict[str, Any]:
+        """The fields as a JSON object, floats rounded to 4 decimals."""
         return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in self.__dict__.items()}
 
 
 def evaluate(segment: Any, samples: list[LabelledImage], min_area_px: int = 0) -> Evaluation:
-    """Run ``segment`` (uint8 image -> bool mask, e.g. a `Segmenter`) on every sample."""
+    """Run ``segment`` on every sample and score it.
+
+    Args:
+        segment: uint8 image -> bool mask (e.g. a `Segmenter`).
+        samples: the labelled samples.
+        min_area_px: predicted components smaller than this are removed first (as the node does).
+
+    Returns:
+        Dice statistics over the samples with a seroma and the false-positive rate over the others.
+    """
     dices, false_pos, n_empty = [], 0, 0
     for s in samples:
         pred = remove_small_components(segment(s.image), min_area_px)
@@ -99,7 +117,19 @@ def evaluate(segment: Any, samples: list[LabelledImage], min_area_px: int = 0) -
 # --- data -------------------------------------------------------------------------------------
 def split_by_group(samples: list[LabelledImage], held_out_fraction: float,
                    seed: int) -> tuple[list[LabelledImage], list[LabelledImage]]:
-    """Seeded split into (training, held-out); a group never straddles the two."""
+    """Seeded split into (training, held-out); a group never straddles the two.
+
+    Args:
+        samples: the samples (a sample without a group is its own group).
+        held_out_fraction: the fraction of groups held out, in (0, 1) (at least one group each side).
+        seed: the random seed.
+
+    Returns:
+        (training samples, held-out samples).
+
+    Raises:
+        ValueError: the fraction is outside (0, 1) or there are fewer than 2 groups.
+    """
     if not 0.0 < held_out_fraction < 1.0:
         raise ValueError(f"held-out fraction must be in (0, 1), got {held_out_fraction}")
     groups = sorted({s.group or s.name for s in samples})
@@ -114,7 +144,15 @@ def split_by_group(samples: list[LabelledImage], held_out_fraction: float,
 
 
 def to_grid(samples: list[LabelledImage], size: int) -> tuple[np.ndarray, np.ndarray]:
-    """Stack the samples resized to the network grid: uint8 (N, S, S), bool (N, S, S)."""
+    """Stack the samples resized to the network grid.
+
+    Args:
+        samples: the labelled samples.
+        size: the grid size S (pixels).
+
+    Returns:
+        (images uint8 (N, S, S), masks bool (N, S, S)).
+    """
     images = np.stack([resize_image(s.image, size) for s in samples])
     masks = np.stack([resize_mask(s.mask, size) for s in samples])
     return images, masks
@@ -151,6 +189,7 @@ class Augmentation:
         return x.clamp_(0.0, 1.0), y
 
     def to_json(self) -> dict[str, Any]:
+        """The augmentation ranges as a JSON object."""
         return {"lateral_flip_p": self.flip_p, "gain": list(self.gain), "gamma": list(self.gamma),
                 "noise_std": list(self.noise_std)}
 
@@ -167,7 +206,17 @@ class TrainSettings:
 
 
 def grid_dice(model: torch.nn.Module, images: np.ndarray, masks: np.ndarray, batch: int = 32) -> float:
-    """Mean per-image Dice on the network grid over images with a seroma (quick per-epoch check)."""
+    """Mean per-image Dice on the network grid over images with a seroma (quick per-epoch check).
+
+    Args:
+        model: the network (put in eval mode).
+        images: uint8 images (N, S, S).
+        masks: bool masks (N, S, S).
+        batch: images per forward pass.
+
+    Returns:
+        The mean Dice, NaN when no image shows a seroma.
+    """
     model.eval()
     scores = []
     with torch.inference_mode():
@@ -180,7 +229,22 @@ def grid_dice(model: torch.nn.Module, images: np.ndarray, masks: np.ndarray, bat
 def train_unet(config: UNetConfig, settings: TrainSettings, train_x: np.ndarray, train_y: np.ndarray,
                val_x: np.ndarray, val_y: np.ndarray, augmentation: Augmentation = Augmentation(),
                progress: bool = True, log: Any = print) -> tuple[torch.nn.Module, list[dict[str, float]]]:
-    """Train a fresh U-Net on grid-sized arrays; returns the model (eval mode) and per-epoch history."""
+    """Train a fresh U-Net on grid-sized arrays.
+
+    Args:
+        config: the U-Net architecture.
+        settings: epochs, batch size, learning rate and seed.
+        train_x: training images, uint8 (N, S, S).
+        train_y: training masks, bool (N, S, S).
+        val_x: held-out images, uint8 (M, S, S).
+        val_y: held-out masks, bool (M, S, S).
+        augmentation: the training-time augmentation.
+        progress: show a progress bar per epoch.
+        log: prints one line per epoch.
+
+    Returns:
+        (the model in eval mode, per-epoch history of loss and held-out grid Dice).
+    """
     torch.manual_seed(settings.seed)
     gen = torch.Generator().manual_seed(settings.seed)
     model = build_unet(config)

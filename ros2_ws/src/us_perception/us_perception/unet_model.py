@@ -71,7 +71,18 @@ class UNetConfig:
 
     @classmethod
     def from_json(cls, obj: Any, source: str = "config") -> "UNetConfig":
-        """Inverse of `to_json`; raises ValueError naming ``source`` on a malformed object."""
+        """Inverse of `to_json`.
+
+        Args:
+            obj: the decoded JSON object.
+            source: names the object in error messages.
+
+        Returns:
+            The config.
+
+        Raises:
+            ValueError: a malformed object (naming ``source``).
+        """
         if not isinstance(obj, dict):
             raise ValueError(f"{source}: U-Net config must be an object, got {type(obj).__name__}")
         try:
@@ -88,7 +99,13 @@ def build_unet(config: UNetConfig) -> torch.nn.Module:
 
 
 def save_weights(path: str | os.PathLike, model: torch.nn.Module, config: UNetConfig) -> None:
-    """Write the weights file (see the module docstring)."""
+    """Write the weights file (see the module docstring).
+
+    Args:
+        path: the file to write.
+        model: the network.
+        config: its architecture (stored with the weights).
+    """
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     torch.save({"format": WEIGHTS_FORMAT, "config": config.to_json(), "state_dict": state}, str(path))
 
@@ -96,8 +113,16 @@ def save_weights(path: str | os.PathLike, model: torch.nn.Module, config: UNetCo
 def load_weights(path: str | os.PathLike, device: str = "cpu") -> tuple[torch.nn.Module, UNetConfig]:
     """Rebuild the U-Net from a weights file, in eval mode on ``device``.
 
-    Raises FileNotFoundError when the file is missing and ValueError when it is not a weights file
-    of this format.
+    Args:
+        path: the weights file.
+        device: the torch device.
+
+    Returns:
+        (the model, its config).
+
+    Raises:
+        FileNotFoundError: the file is missing.
+        ValueError: not a weights file of this format, or weights that do not match its config.
     """
     path = Path(path)
     if not path.is_file():
@@ -118,7 +143,15 @@ def load_weights(path: str | os.PathLike, device: str = "cpu") -> tuple[torch.nn
 
 
 def resize_image(image: np.ndarray, size: int) -> np.ndarray:
-    """uint8 (H, W) -> uint8 (size, size) by area averaging (bilinear when enlarging)."""
+    """uint8 (H, W) -> uint8 (size, size) by area averaging (bilinear when enlarging).
+
+    Args:
+        image: uint8 image (H, W).
+        size: the target size (pixels).
+
+    Returns:
+        The resized image (size, size) (``image`` itself when already that size).
+    """
     if image.shape == (size, size):
         return image
     shrink = image.shape[0] >= size and image.shape[1] >= size
@@ -126,7 +159,15 @@ def resize_image(image: np.ndarray, size: int) -> np.ndarray:
 
 
 def resize_mask(mask: np.ndarray, size: int) -> np.ndarray:
-    """bool (H, W) -> bool (size, size): a target pixel is inside when >= half its area is."""
+    """bool (H, W) -> bool (size, size): a target pixel is inside when >= half its area is.
+
+    Args:
+        mask: bool mask (H, W).
+        size: the target size (pixels).
+
+    Returns:
+        The resized mask (size, size) (``mask`` itself when already that size).
+    """
     if mask.shape == (size, size):
         return mask
     shrink = mask.shape[0] >= size and mask.shape[1] >= size
@@ -145,6 +186,14 @@ def logits_to_mask(logits: torch.Tensor, shape: tuple[int, int], threshold: floa
 
     The logits are resized bilinearly to (H, W) first, so the boundary is placed at sub-pixel
     precision of the network grid rather than as blocky up-sampled pixels.
+
+    Args:
+        logits: the network output (1, 1, S, S).
+        shape: the mask shape (H, W).
+        threshold: the probability threshold, in (0, 1).
+
+    Returns:
+        The mask (H, W), bool.
     """
     if logits.shape[-2:] != tuple(shape):
         logits = torch.nn.functional.interpolate(logits, size=tuple(shape), mode="bilinear", align_corners=False)

@@ -381,7 +381,16 @@ def _source_digest() -> str:
 
 @lru_cache(maxsize=4)
 def plan_arrays(height: int, width: int, leaf_size: int = 16) -> dict[str, np.ndarray]:
-    """The (read-only) plan of an H x W image: from memory, else from the disk cache, else built and saved."""
+    """The (read-only) plan of an H x W image: from memory, else from the disk cache, else built and saved.
+
+    Args:
+        height: image rows H.
+        width: image columns W.
+        leaf_size: the largest leaf of the nested dissection (unknowns).
+
+    Returns:
+        The plan's arrays by name (read-only); an unwritable cache only costs a rebuild next time.
+    """
     path = cache_dir() / "plans" / f"grid-plan-{height}x{width}-leaf{leaf_size}-{_source_digest()}.npz"
     arrays: dict[str, np.ndarray] | None = None
     if path.is_file():
@@ -460,8 +469,23 @@ class GridCholesky:
         return ctypes.byref(self._workspaces[0]), ctypes.byref(self._workspaces[-1])
 
     def edge_weights(self, image: np.ndarray, alpha: float, beta: float, gamma: float) -> np.ndarray:
-        """lattice.edge_weight_buffer(image.attenuated_image(image, alpha), beta, gamma), computed by the
-        kernel on this solver's threads (a checked float64 image of the pattern's shape)."""
+        """The edge weights of an image, computed by the kernel on this solver's threads.
+
+        The same as ``lattice.edge_weight_buffer(image.attenuated_image(image, alpha), beta, gamma)``.
+
+        Args:
+            image: a checked float64 image of the pattern's shape (H, W).
+            alpha: depth attenuation coefficient (>= 0).
+            beta: random-walk edge weight coefficient (> 0).
+            gamma: horizontal / diagonal edge penalty (>= 0).
+
+        Returns:
+            The flat edge weight buffer (the four families back to back).
+
+        Raises:
+            ValueError: the image is not of the pattern's shape.
+            RuntimeError: the second edge-weight thread could not start.
+        """
         img = np.ascontiguousarray(image, dtype=np.float64)
         if img.shape != (self.pattern.height, self.pattern.width):
             raise ValueError(f"expected a {self.pattern.height} x {self.pattern.width} image, got {img.shape}")
@@ -501,6 +525,14 @@ class GridCholesky:
         return x
 
     def solve(self, weights: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        """Refactorise for new edge weights and return x = A^-1 rhs."""
+        """Refactorise for new edge weights and return x = A^-1 rhs.
+
+        Args:
+            weights: the flat edge weight buffer (`lattice.edge_weight_buffer`).
+            rhs: the right-hand side b (n_unknowns,).
+
+        Returns:
+            x (n_unknowns,), float64.
+        """
         self.factorise(weights)
         return self.apply_inverse(rhs)

@@ -36,21 +36,49 @@ def check_image(image: np.ndarray) -> np.ndarray:
 
 @lru_cache(maxsize=8)
 def attenuation_profile(height: int, alpha: float) -> np.ndarray:
-    """1 - exp(-alpha d) for d = linspace(0, 1, height), float64 (height,) (read-only, cached)."""
+    """1 - exp(-alpha d) for d = linspace(0, 1, height), float64 (height,) (read-only, cached).
+
+    Args:
+        height: image rows.
+        alpha: depth attenuation coefficient (>= 0).
+
+    Returns:
+        The depth weighting per row (height,).
+    """
     profile = 1.0 - np.exp(-alpha * np.linspace(0.0, 1.0, height, dtype=np.float64))
     profile.setflags(write=False)
     return profile
 
 
 def attenuated_image(image: np.ndarray, alpha: float) -> np.ndarray:
-    """Min-max normalised image times the depth weighting 1 - exp(-alpha d), float64 (H, W)."""
+    """Min-max normalised image times the depth weighting 1 - exp(-alpha d), float64 (H, W).
+
+    Args:
+        image: the image (H, W).
+        alpha: depth attenuation coefficient (>= 0).
+
+    Returns:
+        The attenuated image (H, W), float64.
+    """
     low = image.min()
     normalised = (image - low) / (np.ptp(image) + EPS)
     return normalised * attenuation_profile(image.shape[0], float(alpha))[:, None]
 
 
 def check_parameters(alpha: float, beta: float, gamma: float) -> tuple[float, float, float]:
-    """Validate the random-walk parameters (alpha >= 0, beta > 0, gamma >= 0, all finite)."""
+    """Validate the random-walk parameters (alpha >= 0, beta > 0, gamma >= 0, all finite).
+
+    Args:
+        alpha: depth attenuation coefficient.
+        beta: random-walk edge weight coefficient.
+        gamma: horizontal / diagonal edge penalty.
+
+    Returns:
+        (alpha, beta, gamma) as floats.
+
+    Raises:
+        ValueError: a parameter is not finite or out of its range.
+    """
     values = (float(alpha), float(beta), float(gamma))
     if not all(np.isfinite(values)):
         raise ValueError(f"alpha, beta, gamma must be finite, got {values}")

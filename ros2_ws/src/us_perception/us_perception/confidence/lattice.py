@@ -31,19 +31,43 @@ WEIGHT_FLOOR = 1e-5
 def family_shapes(height: int, width: int) -> tuple[tuple[int, int], ...]:
     """Shapes of the four edge families (vertical, diagonal, anti-diagonal, horizontal) of an H x W image.
 
-    (H-1, W), (H-1, W-1), (H-1, W-1), (H, W-1); entry [r, c] is the edge whose upper-left end is
-    pixel (r, c) (for the anti-diagonal: the edge (r, c+1)-(r+1, c)).
+    Entry [r, c] of a family is the edge whose upper-left end is pixel (r, c) (for the
+    anti-diagonal: the edge (r, c+1)-(r+1, c)).
+
+    Args:
+        height: image rows H.
+        width: image columns W.
+
+    Returns:
+        (H-1, W), (H-1, W-1), (H-1, W-1), (H, W-1).
     """
     return ((height - 1, width), (height - 1, width - 1), (height - 1, width - 1), (height, width - 1))
 
 
 def family_offsets(height: int, width: int) -> np.ndarray:
-    """Start of each family in the flat weight buffer (and its total length last), int64 (5,)."""
+    """Start of each family in the flat weight buffer (and its total length last), int64 (5,).
+
+    Args:
+        height: image rows H.
+        width: image columns W.
+
+    Returns:
+        The cumulative offsets (5,), int64.
+    """
     return np.cumsum([0] + [a * b for a, b in family_shapes(height, width)]).astype(np.int64)
 
 
 def split_families(flat: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The four family arrays (views) of a flat weight buffer of an H x W image."""
+    """The four family arrays (views) of a flat weight buffer of an H x W image.
+
+    Args:
+        flat: the flat weight buffer.
+        height: image rows H.
+        width: image columns W.
+
+    Returns:
+        (vertical, diagonal, anti-diagonal, horizontal) views, in the shapes of `family_shapes`.
+    """
     bounds = family_offsets(height, width)
     shapes = family_shapes(height, width)
     return tuple(flat[bounds[k] : bounds[k + 1]].reshape(shapes[k]) for k in range(4))  # type: ignore[return-value]
@@ -52,12 +76,20 @@ def split_families(flat: np.ndarray, height: int, width: int) -> tuple[np.ndarra
 def edge_weight_buffer(image: np.ndarray, beta: float, gamma: float) -> np.ndarray:
     """Random-walk weights exp(-beta s) + 1e-5 of all edges of a (weighted) image, in one array.
 
-    The four families back to back (vertical, diagonal, anti-diagonal, horizontal; each
-    row-major in the shapes of family_shapes). s is the reference's normalisation: differences
-    scaled by their maximum, gamma added on the diagonal, anti-diagonal and horizontal edges,
-    scaled by the new maximum (the reference normalises together with the zero diagonal entries
-    of its Laplacian, so the minimum is 0 and min-max reduces to s / (max(s) + eps)).
-    grid_cholesky.c's gc_edge_weights does the same arithmetic in C for the fast mode.
+    s is the reference's normalisation: differences scaled by their maximum, gamma added on the
+    diagonal, anti-diagonal and horizontal edges, scaled by the new maximum (the reference
+    normalises together with the zero diagonal entries of its Laplacian, so the minimum is 0 and
+    min-max reduces to s / (max(s) + eps)). grid_cholesky.c's gc_edge_weights does the same
+    arithmetic in C for the fast mode.
+
+    Args:
+        image: the (attenuated) image (H, W), float64.
+        beta: random-walk edge weight coefficient (> 0).
+        gamma: horizontal / diagonal edge penalty (>= 0).
+
+    Returns:
+        The four families back to back (vertical, diagonal, anti-diagonal, horizontal; each
+        row-major in the shapes of `family_shapes`), float64.
     """
     h, w = image.shape
     bounds = family_offsets(h, w)
@@ -81,15 +113,30 @@ def edge_weight_buffer(image: np.ndarray, beta: float, gamma: float) -> np.ndarr
 def edge_weights(
     image: np.ndarray, beta: float, gamma: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """edge_weight_buffer split into its four family arrays (vertical, diagonal, anti, horizontal)."""
+    """edge_weight_buffer split into its four family arrays (vertical, diagonal, anti, horizontal).
+
+    Args:
+        image: the (attenuated) image (H, W), float64.
+        beta: random-walk edge weight coefficient (> 0).
+        gamma: horizontal / diagonal edge penalty (>= 0).
+
+    Returns:
+        The four family arrays (views of one buffer).
+    """
     return split_families(edge_weight_buffer(image, beta, gamma), *image.shape)
 
 
 def incident_edges(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
     """(unknown, edge) pairs: every edge at every unknown pixel, seeds' edges included.
 
-    `edge` indexes the flat weight buffer; the weighted degree of unknown u (the diagonal of A) is
-    the sum of the weights of its pairs. int64 arrays of equal length.
+    The weighted degree of unknown u (the diagonal of A) is the sum of the weights of its pairs.
+
+    Args:
+        height: image rows H.
+        width: image columns W.
+
+    Returns:
+        (unknown, edge) int64 arrays of equal length; ``edge`` indexes the flat weight buffer.
     """
     offsets = family_offsets(height, width)
     rr, cc = np.meshgrid(np.arange(height), np.arange(width), indexing="ij")
@@ -110,7 +157,15 @@ def incident_edges(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def inner_edges(height: int, width: int) -> list[np.ndarray]:
-    """Per family, the flat-buffer indices of the edges between two unknowns (the order of offdiag_slot)."""
+    """Per family, the flat-buffer indices of the edges between two unknowns (the order of offdiag_slot).
+
+    Args:
+        height: image rows H.
+        width: image columns W.
+
+    Returns:
+        Four int64 index arrays, one per family.
+    """
     offsets = family_offsets(height, width)
     # Rows 1 .. fh-2 of each family (the slices family[1:-1] of LatticePattern.values).
     return [offsets[k] + fw + np.arange(max(fh - 2, 0) * fw, dtype=np.int64)
@@ -118,7 +173,15 @@ def inner_edges(height: int, width: int) -> list[np.ndarray]:
 
 
 def weighted_degree(weights: tuple[np.ndarray, ...], shape: tuple[int, int]) -> np.ndarray:
-    """Sum of the weights of all edges at each pixel, shape (H, W)."""
+    """Sum of the weights of all edges at each pixel, shape (H, W).
+
+    Args:
+        weights: the four family arrays (vertical, diagonal, anti-diagonal, horizontal).
+        shape: the image shape (H, W).
+
+    Returns:
+        The weighted degree per pixel (H, W).
+    """
     vertical, diagonal, anti, horizontal = weights
     deg = np.zeros(shape)
     deg[1:, :] += vertical
@@ -133,7 +196,16 @@ def weighted_degree(weights: tuple[np.ndarray, ...], shape: tuple[int, int]) -> 
 
 
 def system_rhs(weights: tuple[np.ndarray, ...], height: int, width: int) -> np.ndarray:
-    """Right-hand side b, float64 ((H-2) W,): each unknown's weight to the source row (only image row 1 has any)."""
+    """Right-hand side b: each unknown's weight to the source row (only image row 1 has any).
+
+    Args:
+        weights: the four family arrays (vertical, diagonal, anti-diagonal, horizontal).
+        height: image rows H.
+        width: image columns W.
+
+    Returns:
+        b ((H-2) W,), float64.
+    """
     vertical, diagonal, anti, _ = weights
     rhs = np.zeros((height - 2) * width)
     rhs[:width] = vertical[0]
@@ -195,7 +267,18 @@ def _inner_edge_ends(h: int, w: int) -> list[tuple[np.ndarray, np.ndarray]]:
 
 @lru_cache(maxsize=8)
 def lattice_pattern(height: int, width: int) -> LatticePattern:
-    """Build (and cache per shape) the CSC pattern of A for an H x W image; needs H >= 3."""
+    """Build (and cache per shape) the CSC pattern of A for an H x W image.
+
+    Args:
+        height: image rows H (>= 3).
+        width: image columns W (>= 1).
+
+    Returns:
+        The lower-triangle pattern (rows, columns, and the slots of the diagonal and each family).
+
+    Raises:
+        ValueError: fewer than 3 rows or 1 column.
+    """
     if height < 3 or width < 1:
         raise ValueError(f"the confidence map needs an image of at least 3 rows and 1 column, got {height} x {width}")
     n = (height - 2) * width

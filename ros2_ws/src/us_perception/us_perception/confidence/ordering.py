@@ -30,7 +30,19 @@ class Front:
 
 
 def dissection_fronts(rows: int, cols: int, leaf_size: int = 16) -> list[Front]:
-    """The fronts of the nested dissection of a rows x cols grid, children before parents (postorder)."""
+    """The fronts of the nested dissection of a rows x cols grid, children before parents (postorder).
+
+    Args:
+        rows: grid rows (>= 1).
+        cols: grid columns (>= 1).
+        leaf_size: a rectangle of at most this many unknowns is a leaf (>= 1).
+
+    Returns:
+        The fronts in postorder.
+
+    Raises:
+        ValueError: an empty grid or ``leaf_size`` < 1.
+    """
     if rows < 1 or cols < 1:
         raise ValueError(f"need a grid of at least 1 x 1 unknowns, got {rows} x {cols}")
     if leaf_size < 1:
@@ -59,12 +71,30 @@ def dissection_fronts(rows: int, cols: int, leaf_size: int = 16) -> list[Front]:
 
 
 def nested_dissection_order(rows: int, cols: int, leaf_size: int = 16) -> np.ndarray:
-    """Permutation p (int64, length rows * cols): unknown p[k] (row-major index) is eliminated k-th."""
+    """Permutation p (int64, length rows * cols): unknown p[k] (row-major index) is eliminated k-th.
+
+    Args:
+        rows: grid rows (>= 1).
+        cols: grid columns (>= 1).
+        leaf_size: as for `dissection_fronts`.
+
+    Returns:
+        The elimination order (rows * cols,), int64.
+    """
     return np.concatenate([front.separator for front in dissection_fronts(rows, cols, leaf_size)])
 
 
 def front_boundary(front: Front, rows: int, cols: int) -> np.ndarray:
-    """Row-major indices of the unknowns just outside the front's rectangle (8-neighbourhood), unsorted."""
+    """Row-major indices of the unknowns just outside the front's rectangle (8-neighbourhood), unsorted.
+
+    Args:
+        front: the front.
+        rows: grid rows.
+        cols: grid columns.
+
+    Returns:
+        The boundary indices, int64.
+    """
     r0, r1, c0, c1 = front.rect
     span = np.arange(max(c0 - 1, 0), min(c1 + 1, cols))  # the rows above and below, corners included
     side_rows = np.arange(r0, r1) * cols

@@ -53,6 +53,14 @@ class LaplacianSolver:
         return np.asarray(solution).ravel()
 
     def solve(self, values: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        """Refactorise with new lower-triangle values and return x = A^-1 rhs."""
+        """Refactorise with new lower-triangle values and return x = A^-1 rhs.
+
+        Args:
+            values: the lower-triangle values of A (CSC slot order).
+            rhs: the right-hand side b (n_unknowns,).
+
+        Returns:
+            x (n_unknowns,), float64.
+        """
         self.factorise(values)
         return self.apply_inverse(rhs)

@@ -127,7 +127,11 @@ class _InUse:
 
 
 class ConfidenceStream:
-    """Maps the newest frame of a stream on worker threads; see the module docstring.
+    """Maps the newest frame of a stream on worker threads.
+
+    Workers always take the newest frame: frames that arrive while they are busy replace each other
+    (no backlog), and a map older than one already handed on is dropped, so keys only increase; a
+    frame that cannot be mapped goes to ``on_error`` and is counted in ``dropped``.
 
     Args:
         settings: the mapper to start with (its ``workers`` also fixes the number of threads).
@@ -159,7 +163,13 @@ class ConfidenceStream:
             thread.start()
 
     def submit(self, key: Any, tag: Any, image: np.ndarray) -> None:
-        """Put a frame in the mailbox (replacing one no worker has taken yet)."""
+        """Put a frame in the mailbox (replacing one no worker has taken yet).
+
+        Args:
+            key: orders frames (e.g. the stamp).
+            tag: handed back to ``publish`` untouched (e.g. the header).
+            image: the frame (H, W).
+        """
         with self._lock:
             self._mail = (key, tag, image)
         self._wake.set()
