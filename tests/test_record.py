@@ -100,10 +100,11 @@ def test_record_two_demonstrations_read_them_and_train(tmp_path, monkeypatch):
         assert (max(last.values()) - min(last.values())) * 1e-9 < demo["sim_s"] + 1.0
 
     # train: the two recorded bags and one synthetic (three are the least training takes); on a loaded
-    # machine the confidence node may skip more than the default 0.5 s between maps: the cut's rule is
+    # machine the confidence node may skip more than the default 1.0 s between maps: the cut's rule is
     # not what this test is about
     write_synthetic_demonstration(out / "synthetic", "demo_synthetic")
-    result = train_from_bags(out, tmp_path / "models", folds=3, log=lambda _line: None, rule=CutRule(max_gap_s=3.0))
+    result = train_from_bags(out, tmp_path / "models", folds=3, log=lambda _line: None,
+                             rule=CutRule(max_confidence_gap_s=3.0))
     assert {Path(str(d.source)).name for d in result.demonstrations} == {b.name for b in bags} | {"demo_synthetic"}
     assert IProMP.load(result.model_files["IProMP"]) is not None
     assert IntervalIProMP.load(result.model_files["IntervalIProMP"]) is not None

@@ -102,6 +102,12 @@ def test_unusable_records_are_skipped_with_their_reason() -> None:
                                                record.confidence.values[[0, 1, 29, 30]], MOMENT_LABELS))
     with pytest.raises(SkippedBag, match="/us/confidence_moment has a gap of 1.500 s"):
         build_demonstration(sparse)
+    keep = np.r_[0:15, 23:31]  # confidence missing for 0.9 s (1.4 -> 2.3 s): interpolated, kept
+    skipping = replace(record, confidence=Series(record.confidence.stamps[keep], record.confidence.values[keep],
+                                                 MOMENT_LABELS))
+    assert build_demonstration(skipping).values.shape == build_demonstration(record).values.shape
+    with pytest.raises(SkippedBag, match="gap of 0.900 s"):
+        build_demonstration(skipping, CutRule(max_confidence_gap_s=0.5))
     with pytest.raises(SkippedBag, match="has 31 samples .at least 40 needed"):
         build_demonstration(record, CutRule(min_samples=40))
     one_column = Series(record.confidence.stamps, record.confidence.values[:, :1], ("moment",))

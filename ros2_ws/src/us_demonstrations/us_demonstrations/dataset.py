@@ -6,7 +6,8 @@ Steps (`build_demonstration`; docs/demonstrations.md gives the reasons):
    feature time the probe pose is interpolated (position linearly, orientation by slerp) and the
    confidence moment linearly in time between its neighbouring messages. Feature samples before
    the first or after the last pose / confidence message are dropped (only the ends); a gap
-   longer than `CutRule.max_gap_s` in poses or confidence inside the demonstration skips the bag.
+   longer than `CutRule.max_gap_s` in poses or `CutRule.max_confidence_gap_s` in the confidence
+   moment inside the demonstration skips the bag.
 2. Start = first probe motion: the first sample whose pose differs from the first sample's by more
    than `CutRule.motion_threshold_m` in position or `CutRule.motion_threshold_rad` in orientation
    is the first moving sample; the demonstration starts at the sample before it (the last one at
@@ -60,7 +61,10 @@ class CutRule:
         centred_tolerance_m: |centroid_lateral| below which the seroma is centred (feature rule, m).
         centred_hold_s: how long the feature rule's centred condition must hold (s).
         min_samples: the fewest samples a cut demonstration may have.
-        max_gap_s: the longest gap allowed between pose or confidence messages inside the cut (s).
+        max_gap_s: the longest gap allowed between pose messages inside the cut (s).
+        max_confidence_gap_s: the longest gap allowed between confidence messages inside the cut
+            (s): the confidence node keeps only the newest frame and may skip some when the
+            machine is busy; the moment changes slowly, so it is interpolated over longer gaps.
     """
 
     motion_threshold_m: float = 0.5e-3
@@ -69,9 +73,11 @@ class CutRule:
     centred_hold_s: float = 0.2
     min_samples: int = 10
     max_gap_s: float = 0.5
+    max_confidence_gap_s: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("motion_threshold_m", "motion_threshold_rad", "centred_tolerance_m", "max_gap_s"):
+        for name in ("motion_threshold_m", "motion_threshold_rad", "centred_tolerance_m", "max_gap_s",
+                     "max_confidence_gap_s"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
@@ -163,13 +169,14 @@ def build_demonstration(record: DemonstrationRecord, rule: CutRule | None = None
     if n_cut < rule.min_samples:
         raise SkippedBag(path, f"the cut from the first motion (t = {t[start]:.3f} s) to centred "
                                f"(t = {t[end]:.3f} s) has {n_cut} samples (at least {rule.min_samples} needed)")
-    for name, stamps in (("/probe/pose", pose_t), ("/us/confidence_moment", conf_t)):
+    for name, stamps, limit in (("/probe/pose", pose_t, rule.max_gap_s),
+                                ("/us/confidence_moment", conf_t, rule.max_confidence_gap_s)):
         inside = stamps[(stamps >= t[start]) & (stamps <= t[end])]
         edges = np.concatenate([[t[start]], inside, [t[end]]])
         gap = float(np.max(np.diff(edges)))
-        if gap > rule.max_gap_s:
+        if gap > limit:
             raise SkippedBag(path, f"{name} has a gap of {gap:.3f} s inside the demonstration "
-                                   f"(at most {rule.max_gap_s} s allowed)")
+                                   f"(at most {limit} s allowed)")
 
     cut = slice(start, end + 1)
     rot0 = rotations[start]
@@ -186,7 +193,15 @@ def build_demonstration(record: DemonstrationRecord, rule: CutRule | None = None
 def build_demonstrations(
     records: Sequence[DemonstrationRecord], rule: CutRule | None = None
 ) -> tuple[list[Demonstration], list[SkippedBag]]:
-    """`build_demonstration` for each record: (demonstrations, skipped), each in the input order."""
+    """`build_demonstration` for each record.
+
+    Args:
+        records: the decoded bags.
+        rule: thresholds; default `CutRule()`.
+
+    Returns:
+        (demonstrations, skipped bags), each in the input order.
+    """
     demos: list[Demonstration] = []
     skipped: list[SkippedBag] = []
     for record in records:
