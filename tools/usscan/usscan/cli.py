@@ -72,6 +72,15 @@ class CommandParser(argparse.ArgumentParser):
 
     def parse_known_args(self, args: Sequence[str] | None = None,
                          namespace: argparse.Namespace | None = None) -> tuple[argparse.Namespace, list[str]]:
+        """Import the sub-command's module and add its options on first use, then parse as argparse does.
+
+        Args:
+            args: the arguments (default ``sys.argv[1:]``).
+            namespace: the namespace to fill (default a new one).
+
+        Returns:
+            (namespace, the arguments not recognised); ``func`` is the module's ``run``.
+        """
         if self._command is not None:
             module = importlib.import_module(self._command.module)
             module.add_arguments(self)
@@ -110,6 +119,16 @@ def namespace_prefix(mode: NetnsMode, graph_name: str | None = None) -> list[str
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``usscan`` with ``argv`` (default ``sys.argv[1:]``), re-executing in the private network
+    namespace first when the sub-command needs one.
+
+    Args:
+        argv: the command line without the program name.
+
+    Returns:
+        The exit code: the sub-command's, 2 for no command or a ValueError / FileNotFoundError (the
+        message printed), 130 on Ctrl-C.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     reexecuted = os.environ.pop(_REEXEC_MARK, None) is not None
     parser = build_parser()

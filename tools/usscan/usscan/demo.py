@@ -25,6 +25,7 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add this command's options to ``parser``."""
     parser.add_argument("--out", type=Path, default=Path("out/demo"), help="folder for everything (default out/demo)")
     parser.add_argument("--demos", type=int, default=6, help="demonstrations to record and train on (default 6, >= 3)")
     parser.add_argument("--placements", type=int, default=4, help="new placements to scan (default 4)")
@@ -45,6 +46,18 @@ def _step(title: str, argv: list[str], accept: tuple[int, ...] = (0,)) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``usscan demo``: training placements, record, train, new placements, evaluate; print the result.
+
+    Args:
+        args: the parsed options (``--out``, ``--demos`` >= 3, ``--placements`` >= 1, ``--seed``,
+            ``--servo``, ``--images``).
+
+    Returns:
+        0 (a failed step raises).
+
+    Raises:
+        ValueError: too few demonstrations or placements.
+    """
     if args.demos < 3:
         raise ValueError(f"--demos must be >= 3 (training needs 3 usable demonstrations), got {args.demos}")
     if args.placements < 1:

@@ -72,7 +72,22 @@ class Demonstrator:
 
     def record(self, index: int, scenario: str, bag: str, images: bool,
                on_state: Callable[[str], None] = lambda _s: None) -> DemoResult:
-        """One demonstration of scenario ``index`` (module docstring of `usscan.record`) into ``bag``."""
+        """One demonstration of scenario ``index`` (module docstring of `usscan.record`) into ``bag``.
+
+        Args:
+            index: the scenario's index in the sim's scenario file.
+            scenario: its name (the clinician must load it).
+            bag: the bag's name.
+            images: record /us/image and /us/mask.
+            on_state: called with a short state text as the demonstration goes on.
+
+        Returns:
+            The outcome (``centred``, ``failed``, ``not_recorded``), its reason, sim and wall time and the
+            recorder's message counts.
+
+        Raises:
+            GraphError: a service never answered or the recorder could not stop.
+        """
         c, t = self.client, SERVICE_TIMEOUT_S
         result = DemoResult(index=index, scenario=scenario, bag=bag, outcome="not_recorded")
         on_state("reset")

@@ -16,6 +16,7 @@ from .ros_probe import matching_qos, message_class, observer, publishers, spin_f
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add this command's options to ``parser``."""
     parser.add_argument("topic", help="topic name, e.g. /us/features")
     parser.add_argument("--graph", help="the running graph to join (default: the current private namespace, "
                                         "else the only running graph)")
@@ -29,6 +30,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``usscan echo``: print each message of ``args.topic`` on one line.
+
+    Args:
+        args: the parsed options (``topic``, ``--once`` / ``-n``, ``--wait`` s, ``--items``).
+
+    Returns:
+        0.
+
+    Raises:
+        ValueError: bad options, no publisher within ``--wait`` or a topic of several types.
+    """
     count = 1 if args.once else args.count
     if count < 0:
         raise ValueError(f"-n must be >= 0, got {count}")

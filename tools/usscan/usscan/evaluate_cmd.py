@@ -27,6 +27,7 @@ from typing import Any
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add this command's options to ``parser``."""
     from .scan.graph import METHOD_SETS, REAL_TIME_FACTOR
 
     parser.add_argument("--scenarios", required=True, type=Path, help="scenario file (usscan scenarios --out FILE)")
@@ -72,7 +73,15 @@ class _Progress:
 
 
 def running_rates(trials: list[dict], methods: tuple[str, ...]) -> str:
-    """'interval 3/4 iprompt 2/4' so far."""
+    """The success counts so far, e.g. 'interval 3/4 iprompt 2/4'.
+
+    Args:
+        trials: the result dicts so far (``method``, ``success``).
+        methods: the methods, in print order (a method without trials is left out).
+
+    Returns:
+        The text.
+    """
     parts = []
     for m in methods:
         mine = [t for t in trials if t["method"] == m]
@@ -82,7 +91,17 @@ def running_rates(trials: list[dict], methods: tuple[str, ...]) -> str:
 
 
 def write_results(out: Path, trials: list[dict], methods: tuple[str, ...], settings: dict) -> Path:
-    """DIR/results.json with the trials, Table I and the settings."""
+    """DIR/results.json with the trials, Table I and the settings.
+
+    Args:
+        out: the output folder.
+        trials: the result dicts.
+        methods: the methods of Table I.
+        settings: the run's settings.
+
+    Returns:
+        The file's path.
+    """
     from .scan.table import table_json, table_one
 
     path = out / "results.json"
@@ -93,7 +112,21 @@ def write_results(out: Path, trials: list[dict], methods: tuple[str, ...], setti
 
 def write_report(out: Path, trials: list[dict], series: list[dict], scenarios: list, methods: tuple[str, ...],
                  settings: dict, plots: bool, hard_limit_n: float) -> Path:
-    """report.md, summary.png and (with ``plots``) one figure per trial."""
+    """report.md, summary.png and (with ``plots``) one figure per trial.
+
+    Args:
+        out: the output folder.
+        trials: the result dicts.
+        series: each trial's time series, in the order of ``trials``.
+        scenarios: the scenarios scanned (by name in the trials).
+        methods: the methods of Table I.
+        settings: the run's settings.
+        plots: draw one figure per trial (in DIR/plots).
+        hard_limit_n: the controller's force limit drawn in the summary (N).
+
+    Returns:
+        The report's path.
+    """
     from .scan.report import markdown_report, plot_summary, plot_trial, trial_plot_name
     from .scan.table import table_one
 
@@ -111,6 +144,19 @@ def write_report(out: Path, trials: list[dict], series: list[dict], scenarios: l
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``usscan evaluate``: every placement with every method on one graph; write the results and
+    the report (also on Ctrl-C or a failed graph, with the trials done so far).
+
+    Args:
+        args: the parsed options.
+
+    Returns:
+        0, 3 when the graph failed, 130 on Ctrl-C.
+
+    Raises:
+        ValueError: a bad ``--count`` or ``--real-time-factor``.
+        FileNotFoundError: a missing scenario or model file.
+    """
     from .graph_client import GraphError
     from .orchestrator import NodeDied
     from .scan.graph import METHOD_SETS, model_path, scan_graph

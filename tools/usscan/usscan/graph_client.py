@@ -58,6 +58,14 @@ class GraphClient:
     def wait(self, condition: Callable[[], T], what: str, timeout_s: float) -> T:
         """Poll ``condition`` until truthy (returned), checking the graph meanwhile.
 
+        Args:
+            condition: what to wait for.
+            what: named in the error when the deadline passes.
+            timeout_s: the deadline (s of wall time).
+
+        Returns:
+            The condition's truthy value.
+
         Raises:
             GraphError: the deadline passed.
         """
@@ -72,14 +80,35 @@ class GraphClient:
             time.sleep(POLL_S)
 
     def client(self, srv_type: type, name: str) -> Any:
-        """The (cached) client of a service."""
+        """The (cached) client of a service.
+
+        Args:
+            srv_type: the service type.
+            name: the service name.
+
+        Returns:
+            The rclpy client.
+        """
         key = (srv_type, name)
         if key not in self._clients:
             self._clients[key] = self.node.create_client(srv_type, name)
         return self._clients[key]
 
     def call(self, srv_type: type, name: str, request: Any, timeout_s: float) -> Any:
-        """Call a service (waiting for it to appear first); returns the response."""
+        """Call a service (waiting for it to appear first).
+
+        Args:
+            srv_type: the service type.
+            name: the service name.
+            request: the request.
+            timeout_s: the deadline of each wait, for the service then for the answer (s of wall time).
+
+        Returns:
+            The response.
+
+        Raises:
+            GraphError: the service did not appear or answer in time.
+        """
         client = self.client(srv_type, name)
         self.wait(client.service_is_ready, f"the service {name}", timeout_s)
         future = client.call_async(request)
@@ -87,12 +116,25 @@ class GraphClient:
         return future.result()
 
     def trigger(self, name: str, timeout_s: float) -> tuple[bool, str]:
-        """Call a std_srvs/Trigger service: (success, message)."""
+        """Call a std_srvs/Trigger service.
+
+        Args:
+            name: the service name.
+            timeout_s: as for `call`.
+
+        Returns:
+            (success, message).
+        """
         response = self.call(Trigger, name, Trigger.Request(), timeout_s)
         return bool(response.success), str(response.message)
 
     def set_parameters(self, node: str, values: Mapping[str, Any], timeout_s: float) -> None:
         """Set parameters of node ``node`` (e.g. ``/sim``).
+
+        Args:
+            node: the node's name.
+            values: {parameter name: value}.
+            timeout_s: as for `call`.
 
         Raises:
             GraphError: the node refused one (its reason is in the message).
@@ -105,7 +147,14 @@ class GraphClient:
                 raise GraphError(f"{node} refused {key}: {result.reason}")
 
     def watch(self, msg_type: type, topic: str, qos: QoSProfile, on_message: Callable[[Any], None]) -> None:
-        """Subscribe ``on_message`` (it runs on the spinning thread)."""
+        """Subscribe ``on_message`` (it runs on the spinning thread).
+
+        Args:
+            msg_type: the message class.
+            topic: the topic.
+            qos: the QoS profile.
+            on_message: called with each message.
+        """
         self.node.create_subscription(msg_type, topic, on_message, qos)
 
     def close(self) -> None:

@@ -16,6 +16,7 @@ from .orchestrator import Graph, NodeDied, load_graph_file
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add this command's options to ``parser``."""
     parser.add_argument("graph", type=Path, help="YAML graph file (nodes: package, executable, params ...)")
     parser.add_argument("--log-dir", type=Path, default=Path("out/logs"), help="per-node logs (default out/logs)")
     parser.add_argument("--duration", type=float, default=0.0,
@@ -24,6 +25,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``usscan launch``: start the graph file's nodes and keep them running.
+
+    Args:
+        args: the parsed options (``graph``, ``--log-dir``, ``--duration`` s, ``--name``).
+
+    Returns:
+        0 when stopped (Ctrl-C or after ``--duration``), 1 when a node died.
+    """
     specs = load_graph_file(args.graph)
     graph = Graph(specs, args.log_dir)
     print(f"starting {len(specs)} nodes: {', '.join(s.label for s in specs)} (logs in {args.log_dir})",

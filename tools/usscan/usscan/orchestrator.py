@@ -35,7 +35,19 @@ class NodeDied(RuntimeError):
 
 
 def find_executable(package: str, executable: str, prefixes: Sequence[str] | None = None) -> Path:
-    """Path of ``executable`` of ``package`` in the ament index, as ``ros2 run`` resolves it."""
+    """Path of ``executable`` of ``package`` in the ament index, as ``ros2 run`` resolves it.
+
+    Args:
+        package: the package name.
+        executable: the executable name.
+        prefixes: the install prefixes searched (default ``AMENT_PREFIX_PATH``).
+
+    Returns:
+        The executable's path.
+
+    Raises:
+        FileNotFoundError: no prefixes, the package is not found or has no such executable.
+    """
     if prefixes is None:
         prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     if not prefixes:
@@ -51,7 +63,18 @@ def find_executable(package: str, executable: str, prefixes: Sequence[str] | Non
 
 
 def package_share(package: str, prefixes: Sequence[str] | None = None) -> Path:
-    """The share directory of ``package`` in the ament index."""
+    """The share directory of ``package`` in the ament index.
+
+    Args:
+        package: the package name.
+        prefixes: the install prefixes searched (default ``AMENT_PREFIX_PATH``).
+
+    Returns:
+        The share directory.
+
+    Raises:
+        FileNotFoundError: the package is not found.
+    """
     if prefixes is None:
         prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     for prefix in prefixes:
@@ -107,7 +130,19 @@ class NodeSpec:
 
     @classmethod
     def from_mapping(cls, obj: Mapping[str, Any], where: str) -> "NodeSpec":
-        """Build from a graph-file entry; ValueError names the entry."""
+        """Build from a graph-file entry.
+
+        Args:
+            obj: the entry (package, executable and optional name, params_files, parameters,
+                remappings, arguments).
+            where: names the entry in error messages.
+
+        Returns:
+            The node spec.
+
+        Raises:
+            ValueError: not a mapping, unknown keys, or no package / executable (naming the entry).
+        """
         if not isinstance(obj, Mapping):
             raise ValueError(f"{where}: must be a mapping")
         unknown = set(obj) - {"package", "executable", "name", "params_files", "parameters", "remappings", "arguments"}

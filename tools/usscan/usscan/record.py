@@ -45,6 +45,7 @@ _SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add this command's options to ``parser``."""
     parser.add_argument("--scenarios", required=True, type=Path, help="scenario file (usscan scenarios --out FILE)")
     parser.add_argument("--out", required=True, type=Path, help="folder for the bags (one per scenario)")
     parser.add_argument("--count", type=int, default=0, help="record the first N scenarios (default: all)")
@@ -86,13 +87,32 @@ class DemoResult:
 
 
 def bag_name(index: int, scenario: str) -> str:
-    """The bag of scenario ``index``: ``demo_<index>_<name>`` (unsafe characters as '_')."""
+    """The bag of scenario ``index``: ``demo_<index>_<name>`` (unsafe characters as '_').
+
+    Args:
+        index: the scenario's index (three digits at least).
+        scenario: the scenario's name.
+
+    Returns:
+        The bag's name.
+    """
     return f"demo_{index:03d}_{_SAFE.sub('_', scenario).strip('_') or 'scenario'}"
 
 
 def graph_specs(scenario_file: Path, out_dir: Path, images: bool, real_time_factor: float,
                 seed: int) -> list[NodeSpec]:
-    """The demonstration graph."""
+    """The demonstration graph: sim, segmentation, confidence, admittance, clinician and recorder.
+
+    Args:
+        scenario_file: the scenario file the sim loads.
+        out_dir: the recorder's bag folder.
+        images: record /us/image and /us/mask.
+        real_time_factor: the sim's pace, a multiple of real time.
+        seed: the clinician's seed.
+
+    Returns:
+        The node specs.
+    """
     return [
         NodeSpec("us_sim_bridge", "sim_node", params_files=["config/sim.yaml"],
                  parameters={"scenario_file": str(scenario_file), "scenario_index": 0,
@@ -127,6 +147,14 @@ def _check_args(args: argparse.Namespace) -> list[Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``usscan record``: one demonstration bag per scenario, then a summary.
+
+    Args:
+        args: the parsed options.
+
+    Returns:
+        0 when every demonstration centred, 1 when some did not, 3 when the graph failed.
+    """
     scenarios = _check_args(args)
     out_dir = args.out.resolve()
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -32,6 +32,7 @@ DISCOVERY_S = 0.05
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add this command's options to ``parser``."""
     parser.add_argument("bag", type=Path, help="a bag directory (metadata.yaml + .mcap) or a bare .mcap file")
     pace = parser.add_mutually_exclusive_group()
     pace.add_argument("--rate", type=float, default=1.0, help="play at this multiple of the recorded speed (default 1)")
@@ -74,6 +75,18 @@ def parse_lockstep(text: str | None) -> tuple[str, list[str]] | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``usscan replay``: publish the bag's messages on their topics with the bag's time.
+
+    Args:
+        args: the parsed options.
+
+    Returns:
+        0, or 1 when some ``--lockstep`` trigger got no reply within ``--reply-timeout``.
+
+    Raises:
+        ValueError: bad options, an unreadable bag, or topics it does not hold.
+        FileNotFoundError: no such bag.
+    """
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosbags.highlevel import AnyReader
     from rosgraph_msgs.msg import Clock

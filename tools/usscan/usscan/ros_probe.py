@@ -53,18 +53,44 @@ def _others(node: Node, infos: list[TopicEndpointInfo]) -> list[TopicEndpointInf
 
 
 def publishers(node: Node, topic: str) -> list[TopicEndpointInfo]:
-    """Publishers of ``topic``, other than ``node`` itself."""
+    """Publishers of ``topic``, other than ``node`` itself.
+
+    Args:
+        node: the observing node.
+        topic: the topic.
+
+    Returns:
+        The publishers' endpoint infos.
+    """
     return _others(node, node.get_publishers_info_by_topic(topic))
 
 
 def subscribers(node: Node, topic: str) -> list[TopicEndpointInfo]:
-    """Subscriptions to ``topic``, other than ``node``'s own."""
+    """Subscriptions to ``topic``, other than ``node``'s own.
+
+    Args:
+        node: the observing node.
+        topic: the topic.
+
+    Returns:
+        The subscriptions' endpoint infos.
+    """
     return _others(node, node.get_subscriptions_info_by_topic(topic))
 
 
 def matching_qos(infos: list[TopicEndpointInfo], depth: int = 10) -> QoSProfile:
-    """A subscription QoS compatible with every publisher given: reliable only if all of them are,
-    transient-local (latched messages too) only if all of them are."""
+    """A subscription QoS compatible with every publisher given.
+
+    Reliable only if all of them are, transient-local (latched messages too) only if all of them
+    are.
+
+    Args:
+        infos: the publishers' endpoint infos.
+        depth: the keep-last depth.
+
+    Returns:
+        The QoS profile.
+    """
     reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
     latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
     return QoSProfile(depth=depth,
@@ -73,7 +99,13 @@ def matching_qos(infos: list[TopicEndpointInfo], depth: int = 10) -> QoSProfile:
 
 
 def spin_for(executor: SingleThreadedExecutor, seconds: float, step_s: float = 0.05) -> None:
-    """Process callbacks for ``seconds`` of wall-clock time."""
+    """Process callbacks for ``seconds`` of wall-clock time.
+
+    Args:
+        executor: the executor to spin.
+        seconds: how long (s of wall time).
+        step_s: the longest single spin (s).
+    """
     deadline = time.monotonic() + seconds
     while (left := deadline - time.monotonic()) > 0:
         executor.spin_once(timeout_sec=min(step_s, left))

@@ -21,6 +21,7 @@ EXIT_SUCCESS, EXIT_FAILED, EXIT_GRAPH_FAILED = 0, 1, 3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add this command's options to ``parser``."""
     from .scan.graph import METHODS, REAL_TIME_FACTOR
 
     parser.add_argument("--scenario", required=True, type=Path, help="scenario file (usscan scenarios --out FILE)")
@@ -64,6 +65,18 @@ def outcome_line(outcome) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``usscan scan``: one autonomous scan of placement ``--index`` with ``--method``.
+
+    Args:
+        args: the parsed options.
+
+    Returns:
+        0 on success, 1 when the scan failed, 3 when the graph failed.
+
+    Raises:
+        ValueError: a bad ``--index`` or ``--real-time-factor``.
+        FileNotFoundError: a missing scenario or model file.
+    """
     from .graph_client import GraphError
     from .orchestrator import NodeDied
     from .scan.graph import model_path, scan_graph

@@ -17,6 +17,7 @@ from .ros_probe import matching_qos, message_class, observer, publishers, spin_f
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add this command's options to ``parser``."""
     parser.add_argument("--graph", help="the running graph to join (default: the current private namespace, "
                                         "else the only running graph)")
     parser.add_argument("--listen", type=float, default=2.0,
@@ -48,6 +49,17 @@ def format_table(rows: list[tuple[str, str, int, float | None]]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``usscan topics``: list the running graph's topics, types, publishers and rates.
+
+    Args:
+        args: the parsed options (``--graph``, ``--listen`` s, ``--wait`` s).
+
+    Returns:
+        0, or 1 when no topic appears within ``--wait``.
+
+    Raises:
+        ValueError: ``--listen`` <= 0.
+    """
     if args.listen <= 0:
         raise ValueError(f"--listen must be > 0 s, got {args.listen}")
     stats: dict[str, TopicStats] = {}

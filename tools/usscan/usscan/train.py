@@ -15,6 +15,7 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add this command's options to ``parser``."""
     parser.add_argument("--bags", required=True, type=Path, help="folder of bags (searched recursively), or one bag")
     parser.add_argument("--out", required=True, type=Path, help="folder for the model files and the summary")
     parser.add_argument("--folds", type=int, default=5,
@@ -23,6 +24,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``usscan train``: fit IProMP and IntervalIProMP from the bags and write the models and summary.
+
+    Args:
+        args: the parsed options (``--bags``, ``--out``, ``--folds``, ``--quiet``).
+
+    Returns:
+        0.
+
+    Raises:
+        FileNotFoundError: no such folder of bags.
+    """
     from us_demonstrations import train_from_bags
 
     if not args.bags.exists():

@@ -29,6 +29,13 @@ NAVIGATOR = "navigator"
 def model_path(models_dir: Path | None, method: str) -> str:
     """The model file of ``method`` in ``models_dir`` ('' for the servo).
 
+    Args:
+        models_dir: the folder ``usscan train`` wrote (None: no models).
+        method: ``iprompt``, ``interval`` or ``servo``.
+
+    Returns:
+        The model file's absolute path, '' for the servo.
+
     Raises:
         FileNotFoundError: a learned method and no such file (train it with ``usscan train``).
     """
@@ -44,7 +51,15 @@ def model_path(models_dir: Path | None, method: str) -> str:
 
 
 def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR) -> list[NodeSpec]:
-    """The scan graph; the navigator starts with the servo (no model) and is set per trial."""
+    """The scan graph; the navigator starts with the servo (no model) and is set per trial.
+
+    Args:
+        scenario_file: the scenario file the sim loads.
+        real_time_factor: the sim's pace, a multiple of real time.
+
+    Returns:
+        The node specs.
+    """
     return [
         NodeSpec("us_sim_bridge", "sim_node", params_files=["config/sim.yaml"],
                  parameters={"scenario_file": str(scenario_file), "scenario_index": 0,
@@ -59,8 +74,19 @@ def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR)
 @contextmanager
 def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: float = REAL_TIME_FACTOR,
                wall_timeout_s: float = 600.0) -> Iterator[ScanSession]:
-    """Start the scan graph (registered as ``name`` so another terminal can join it), wait until it is
-    ready and yield a `ScanSession` on it; the graph stops on the way out.
+    """Start the scan graph, wait until it is ready and yield a `ScanSession` on it.
+
+    The graph is registered as ``name`` so another terminal can join it; it stops on the way out.
+
+    Args:
+        scenario_file: the scenario file the sim loads.
+        log_dir: the per-node logs.
+        name: the name to join the graph by.
+        real_time_factor: the sim's pace, a multiple of real time.
+        wall_timeout_s: the session's wall-clock deadline for each wait (s).
+
+    Returns:
+        A context manager yielding the session.
 
     Raises:
         NodeDied: a node exited (at any wait of the session).

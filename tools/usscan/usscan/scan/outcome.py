@@ -129,8 +129,19 @@ class ScanOutcome:
 
 
 def judge(scenario: str, method: str, record: ScanRecord, scenario_index: int = -1) -> ScanOutcome:
-    """The outcome of a scan (module docstring). ``reason``: the navigator's reason when it failed,
-    ``centred_off_target`` when it said centred but the ground truth disagrees, ``none`` on success."""
+    """The outcome of a scan (module docstring).
+
+    Args:
+        scenario: the scenario's name.
+        method: the navigation method.
+        record: what the session recorded during the scan.
+        scenario_index: the placement's index (-1: unknown).
+
+    Returns:
+        The outcome and its time series; ``reason`` is the navigator's reason when it failed,
+        ``centred_off_target`` when it said centred but the ground truth disagrees, ``none`` on
+        success.
+    """
     duration = record.end_s - record.start_s
     norms, along = (contact_forces(np.array(record.wrenches), np.array(record.wrench_rotations))
                     if record.wrenches else (np.zeros(0), np.zeros(0)))

@@ -31,12 +31,27 @@ def _pyplot():
 
 
 def trial_plot_name(number: int, trial: dict) -> str:
-    """File name of a trial's figure."""
+    """File name of a trial's figure.
+
+    Args:
+        number: the trial's number.
+        trial: its result dict (``scenario``, ``method``).
+
+    Returns:
+        ``NNN_<scenario>_<method>.png``.
+    """
     return f"{number:03d}_{_SAFE.sub('_', trial['scenario'])}_{trial['method']}.png"
 
 
 def plot_trial(path: Path, trial: dict, series: dict, scenario) -> None:
-    """One trial's figure (module docstring); ``scenario``: its `us_sim_bridge.scenario.Scenario`."""
+    """One trial's figure (module docstring).
+
+    Args:
+        path: the PNG to write.
+        trial: the trial's result dict.
+        series: its time series.
+        scenario: its `us_sim_bridge.scenario.Scenario`.
+    """
     plt = _pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(10, 7.5))
     top, force, features, alpha = axes.ravel()
@@ -83,7 +98,16 @@ def plot_trial(path: Path, trial: dict, series: dict, scenario) -> None:
 
 def plot_summary(path: Path, trials: Sequence[dict], series: Sequence[dict], scenarios: dict, rows: Sequence[TableRow],
                  hard_limit_n: float) -> None:
-    """The summary figure (module docstring); ``scenarios``: name -> Scenario."""
+    """The summary figure (module docstring).
+
+    Args:
+        path: the PNG to write.
+        trials: the result dicts.
+        series: each trial's time series, in the order of ``trials``.
+        scenarios: name -> Scenario.
+        rows: the Table I rows.
+        hard_limit_n: the controller's force limit, drawn (N).
+    """
     plt = _pyplot()
     fig, (bars, paths, forces) = plt.subplots(1, 3, figsize=(14, 4.5))
     for i, row in enumerate(rows):
@@ -120,7 +144,17 @@ def plot_summary(path: Path, trials: Sequence[dict], series: Sequence[dict], sce
 
 
 def markdown_report(trials: Sequence[dict], rows: Sequence[TableRow], settings: dict, plot_names: Sequence[str]) -> str:
-    """The report: settings, Table I, failures by reason, forces, latency, time, every trial."""
+    """The report: settings, Table I, failures by reason, forces, latency, time, every trial.
+
+    Args:
+        trials: the result dicts.
+        rows: the Table I rows.
+        settings: the run's settings.
+        plot_names: each trial's figure name, in the order of ``trials``.
+
+    Returns:
+        The Markdown text.
+    """
     lines = ["# Evaluation of the autonomous scan", "",
              f"Scenarios `{settings['scenarios']}` ({settings['placements']} placements), models "
              f"`{settings['models']}`, methods {', '.join(settings['methods'])}; sim at "

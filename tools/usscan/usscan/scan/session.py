@@ -171,8 +171,13 @@ class ScanSession:
     def prepare(self, index: int, method: str, model: str) -> str:
         """Navigator idle with ``method`` / ``model``, the sim at placement ``index``, the contact settled.
 
+        Args:
+            index: the placement's index in the sim's scenario file.
+            method: the navigation method.
+            model: its model file ('' for the servo).
+
         Returns:
-            the sim's reset message.
+            The sim's reset message.
 
         Raises:
             GraphError: a service refused or never answered, or the contact did not settle.
@@ -218,7 +223,21 @@ class ScanSession:
 
     def scan(self, index: int, scenario: str, method: str, model: str,
              on_state: Callable[[str], None] = lambda _s: None) -> ScanOutcome:
-        """One trial of placement ``index`` with ``method`` (module docstring); returns its outcome."""
+        """One trial of placement ``index`` with ``method`` (module docstring).
+
+        Args:
+            index: the placement's index in the sim's scenario file.
+            scenario: its name.
+            method: the navigation method.
+            model: its model file ('' for the servo).
+            on_state: called with a short state text as the scan goes on.
+
+        Returns:
+            The trial's outcome.
+
+        Raises:
+            GraphError: a service refused or never answered.
+        """
         c, t = self.client, SERVICE_TIMEOUT_S
         on_state("reset")
         self.prepare(index, method, model)

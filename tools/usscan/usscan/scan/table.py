@@ -17,6 +17,14 @@ Z95 = 1.959963984540054
 def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float]:
     """The Wilson score interval (low, high) of a binomial rate; (nan, nan) for no trials.
 
+    Args:
+        successes: the successes.
+        trials: the trials.
+        z: the normal quantile (default: 95 %).
+
+    Returns:
+        (low, high), clipped to [0, 1].
+
     Raises:
         ValueError: successes outside [0, trials].
     """
@@ -59,7 +67,16 @@ class TableRow:
 
 
 def table_one(trials: Sequence[dict], methods: Sequence[str], groups: Sequence[int] = GROUPS) -> list[TableRow]:
-    """Table I rows: ``trials`` are result dicts with ``method`` and ``success``, in scenario order."""
+    """Table I rows.
+
+    Args:
+        trials: result dicts with ``method`` and ``success``, in scenario order.
+        methods: the methods, one row each.
+        groups: the numbers of first placements a column counts (None when fewer trials).
+
+    Returns:
+        One row per method: the rate per group, over all trials, and its Wilson interval.
+    """
     rows = []
     for method in methods:
         outcomes = [bool(t["success"]) for t in trials if t["method"] == method]

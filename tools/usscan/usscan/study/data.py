@@ -66,7 +66,18 @@ def study_demo(demo: Demonstration) -> StudyDemo:
 
 def make_demos(count: int, scenario_seed: int, expert_seed: int, prefix: str,
                style: ExpertStyle = ExpertStyle()) -> list[StudyDemo]:
-    """``count`` expert demonstrations at random placements (scenario generator + expert, seeded)."""
+    """``count`` expert demonstrations at random placements (scenario generator + expert, seeded).
+
+    Args:
+        count: the number of demonstrations.
+        scenario_seed: the seed of the placements.
+        expert_seed: the seed of the expert's paths.
+        prefix: the scenarios' name prefix.
+        style: the expert's timing and wobble ranges.
+
+    Returns:
+        The study demonstrations.
+    """
     scenarios = generate_scenarios(count, scenario_seed, prefix=prefix)
     return [study_demo(d) for d in demonstrate_scenarios(scenarios, expert_seed, style)]
 
@@ -97,15 +108,41 @@ class FeatureScaler:
 
 
 def fractions_from_percent(start: int, stop: int, step: int) -> np.ndarray:
-    """Observed fractions start%, start+step%, ..., stop% as numbers in (0, 1]."""
+    """Observed fractions start%, start+step%, ..., stop% as numbers in (0, 1].
+
+    Args:
+        start: the first percentage (> 0).
+        stop: the last percentage (<= 100).
+        step: the step (> 0).
+
+    Returns:
+        The fractions.
+
+    Raises:
+        ValueError: not 0 < start <= stop <= 100 and step > 0.
+    """
     if not (0 < start <= stop <= 100 and step > 0):
         raise ValueError(f"fractions must satisfy 0 < start <= stop <= 100 and step > 0, got {start}, {stop}, {step}")
     return np.arange(start, stop + 1, step) / 100.0
 
 
 def observed_indices(demo: StudyDemo, fraction: float, stride: int) -> np.ndarray:
-    """Samples observed when the first ``fraction`` of the demo is seen: t <= fraction * T, every
-    ``stride``-th image from the first (always at least the first)."""
+    """Samples observed when the first ``fraction`` of the demo is seen.
+
+    Those with t <= fraction * T, every ``stride``-th image from the first (always at least the
+    first).
+
+    Args:
+        demo: the demonstration.
+        fraction: the observed fraction, in (0, 1].
+        stride: take every stride-th image (>= 1).
+
+    Returns:
+        The sample indices.
+
+    Raises:
+        ValueError: a fraction outside (0, 1] or a stride < 1.
+    """
     if not 0.0 < fraction <= 1.0:
         raise ValueError(f"observed fraction must be in (0, 1], got {fraction}")
     if stride < 1:
@@ -115,7 +152,18 @@ def observed_indices(demo: StudyDemo, fraction: float, stride: int) -> np.ndarra
 
 
 def rmse_mm(predicted_mm: np.ndarray, true_mm: np.ndarray) -> float:
-    """Root mean square over samples of the Euclidean error (mm): sqrt(mean_j ||p_j - q_j||^2)."""
+    """Root mean square over samples of the Euclidean error (mm): sqrt(mean_j ||p_j - q_j||^2).
+
+    Args:
+        predicted_mm: the predicted positions (n, d) (mm).
+        true_mm: the true positions (n, d) (mm).
+
+    Returns:
+        The RMSE (mm).
+
+    Raises:
+        ValueError: the shapes differ.
+    """
     if predicted_mm.shape != true_mm.shape:
         raise ValueError(f"prediction {predicted_mm.shape} and truth {true_mm.shape} differ in shape")
     return float(np.sqrt(np.mean(np.sum((predicted_mm - true_mm) ** 2, axis=-1))))

@@ -60,7 +60,26 @@ def _record(out: PlacementScores, method: str, f: int, n_fractions: int, predict
 def evaluate_placement(ipromp: IProMP, ipromp_noise: float, interval: IntervalIProMP, interval_noise: float,
                        demo: StudyDemo, scaler: FeatureScaler, fractions: np.ndarray, stride: int,
                        variant: str) -> PlacementScores:
-    """Scores of fitted models on one test demonstration for every observed fraction."""
+    """Scores of fitted models on one test demonstration for every observed fraction.
+
+    Args:
+        ipromp: the fitted iProMP.
+        ipromp_noise: its observation noise.
+        interval: the fitted interval iProMP.
+        interval_noise: its observation noise.
+        demo: the test demonstration.
+        scaler: scales the demonstration's state as in training.
+        fractions: the observed fractions, in (0, 1].
+        stride: condition on every stride-th image.
+        variant: ``true_phase`` (phases t / T, T known) or ``estimated_phase`` (maximum-likelihood
+            duration from the prefix).
+
+    Returns:
+        The scores per method and fraction, the interval's alpha and the durations used.
+
+    Raises:
+        ValueError: an unknown variant.
+    """
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     observed, robot = list(OBSERVED_DIMS), list(ROBOT_DIMS)

@@ -80,7 +80,12 @@ class SelectedParams:
 
 
 def save_selected(path: str | os.PathLike, selected: SelectedParams) -> None:
-    """Write the selected parameters (JSON, format version 1)."""
+    """Write the selected parameters (JSON, format version 1).
+
+    Args:
+        path: the file to write (its folder is created).
+        selected: the parameters and how they were selected.
+    """
     doc = {"version": PARAMS_FORMAT_VERSION, "ipromp": asdict(selected.ipromp),
            "interval": asdict(selected.interval), "selection": selected.selection}
     Path(path).parent.mkdir(parents=True, exist_ok=True)

@@ -57,7 +57,14 @@ def summarise(values: dict[str, dict[str, dict[str, np.ndarray]]]) -> dict[str, 
 
 
 def write_json(path: Path, config: dict[str, Any], summary: dict[str, Any], raw: dict[str, Any]) -> None:
-    """study.json: the set-up, the summary and the per-placement headline scores."""
+    """study.json: the set-up, the summary and the per-placement headline scores.
+
+    Args:
+        path: the file to write.
+        config: the study's set-up.
+        summary: the summary per phase variant.
+        raw: the per-placement headline scores.
+    """
     doc = {"format": "usscan-study", "version": 1, "config": config, "summary": summary, "per_placement": raw}
     path.write_text(json.dumps(doc, indent=1) + "\n")
 
@@ -73,7 +80,15 @@ def _paper_column(fraction: float) -> str:
 
 
 def markdown(config: dict[str, Any], summary: dict[str, Any]) -> str:
-    """study.md: one table per phase variant."""
+    """study.md: one table per phase variant.
+
+    Args:
+        config: the study's set-up (fractions, seeds, placements, demos).
+        summary: the summary per phase variant.
+
+    Returns:
+        The Markdown text.
+    """
     fractions = config["fractions"]
     n = config["seeds"] * config["test_placements"]
     lines = [
@@ -142,7 +157,13 @@ def _analysis_table(fractions: list[float], summary: dict[str, Any]) -> list[str
 
 
 def plot(path: Path, config: dict[str, Any], values: dict[str, dict[str, dict[str, np.ndarray]]]) -> None:
-    """study.png: RMSE vs observed fraction, mean with ±1 sd band over test placements, both methods."""
+    """study.png: RMSE vs observed fraction, mean with +-1 sd band over test placements, both methods.
+
+    Args:
+        path: the PNG to write.
+        config: the study's set-up.
+        values: variant -> method -> metric -> RMSE per placement and fraction (mm).
+    """
     import matplotlib
 
     matplotlib.use("Agg")

@@ -50,7 +50,15 @@ class SelectionGrid:
             raise ValueError("SelectionGrid.widths needs at least two different widths (upper > lower)")
 
     def library_grid(self, n_basis: int, interval: bool) -> dict[str, tuple[float, ...]]:
-        """The grid in `us_promp_core.select_parameters` terms (widths in centre spacings)."""
+        """The grid in `us_promp_core.select_parameters` terms (widths in centre spacings).
+
+        Args:
+            n_basis: the number of basis functions (fixed).
+            interval: add the interval model's ``gamma``.
+
+        Returns:
+            {parameter: candidate values}.
+        """
         grid: dict[str, tuple[float, ...]] = {"n_basis": (n_basis,), "width": self.widths, "ridge": self.ridges,
                                               "cov_reg": self.cov_regs, "noise": self.noises}
         if interval:
@@ -82,7 +90,23 @@ def _top(selection: Selection, interval: bool) -> list[dict[str, Any]]:
 
 def select_parameters(demos: list[StudyDemo], fractions: np.ndarray, stride: int, n_basis: int,
                       folds: int = 5, grid: SelectionGrid = SelectionGrid(), progress: bool = True) -> SelectedParams:
-    """Cross-validate every grid configuration on ``demos`` (training data only) and pick the best."""
+    """Cross-validate every grid configuration on ``demos`` (training data only) and pick the best.
+
+    Args:
+        demos: the training demonstrations.
+        fractions: the observed fractions scored.
+        stride: condition on every stride-th image.
+        n_basis: the number of basis functions.
+        folds: the cross-validation folds, in [2, len(demos)].
+        grid: the candidate values.
+        progress: show progress.
+
+    Returns:
+        The selected iProMP and interval parameters and a record of the selection.
+
+    Raises:
+        ValueError: ``folds`` outside [2, len(demos)].
+    """
     if not 2 <= folds <= len(demos):
         raise ValueError(f"folds must be in [2, number of demos = {len(demos)}], got {folds}")
     states = [d.raw_state for d in demos]
