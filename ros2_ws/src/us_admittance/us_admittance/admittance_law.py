@@ -24,7 +24,17 @@ from scipy.linalg import expm
 
 def damping_from_ratio(mass: np.ndarray, stiffness: np.ndarray, ratio: np.ndarray,
                        free_damping: np.ndarray) -> np.ndarray:
-    """Per-axis damping: ``2 ratio sqrt(M K)`` where ``K > 0``, ``free_damping`` where ``K == 0``."""
+    """Per-axis damping: ``2 ratio sqrt(M K)`` where ``K > 0``, ``free_damping`` where ``K == 0``.
+
+    Args:
+        mass: virtual mass M per axis (6,) (kg, kg m^2).
+        stiffness: stiffness K per axis (6,) (N/m, N m/rad; >= 0).
+        ratio: damping ratio per axis (6,).
+        free_damping: damping of the axes without stiffness (6,) (N s/m, N m s/rad).
+
+    Returns:
+        The damping D per axis (6,).
+    """
     mass, stiffness = np.asarray(mass, float), np.asarray(stiffness, float)
     return np.where(stiffness > 0.0, 2.0 * np.asarray(ratio, float) * np.sqrt(mass * stiffness),
                     np.asarray(free_damping, float))
@@ -48,7 +58,16 @@ class AdmittanceLaw:
         self._phi = np.zeros((6, 3, 3))
 
     def set_gains(self, mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray) -> None:
-        """Set per-axis M (> 0), D (> 0), K (>= 0); re-discretises only when they change."""
+        """Set per-axis M (> 0), D (> 0), K (>= 0); re-discretises only when they change.
+
+        Args:
+            mass: virtual mass M per axis (6,) (kg, kg m^2).
+            damping: damping D per axis (6,) (N s/m, N m s/rad).
+            stiffness: stiffness K per axis (6,) (N/m, N m/rad).
+
+        Raises:
+            ValueError: M <= 0, D <= 0 or K < 0 on some axis.
+        """
         key = (tuple(np.asarray(mass, float)), tuple(np.asarray(damping, float)),
                tuple(np.asarray(stiffness, float)))
         if key == self._gains:
@@ -62,9 +81,18 @@ class AdmittanceLaw:
     def step(self, wrench_error: np.ndarray, pose_error: np.ndarray) -> np.ndarray:
         """Advance one period; returns the velocity to command over it (6,), probe frame.
 
-        ``wrench_error`` = W_ext - W_set (N, N m), ``pose_error`` = e (m, rad), both probe frame.
-        The internal velocity becomes the exact end-of-period velocity; callers that clamp the
-        command afterwards hand the clamped value back with `set_velocity` (anti-windup).
+        The internal velocity becomes the exact end-of-period velocity; callers that clamp the command
+        afterwards hand the clamped value back with `set_velocity` (anti-windup).
+
+        Args:
+            wrench_error: W_ext - W_set (6,) (N, N m), probe frame.
+            pose_error: e (6,) (m, rad), probe frame.
+
+        Returns:
+            The command velocity (6,) (m/s, rad/s), probe frame.
+
+        Raises:
+            RuntimeError: `set_gains` was not called.
         """
         if self._gains is None:
             raise RuntimeError("set_gains() first")

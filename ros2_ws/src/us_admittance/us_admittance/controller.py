@@ -85,7 +85,16 @@ class ControlOutput:
 
 
 class AdmittanceController:
-    """ROS-free controller core; see the module docstring for one cycle."""
+    """The ROS-free admittance controller: joint states, F/T readings and targets in, 7 joint velocities out.
+
+    One `step` per fixed period runs the watchdogs, the fault latch, FK and wrench compensation,
+    activation, the admittance law of the current mode and the clamps (the module docstring lists
+    the cycle); a rejected input is counted and returned as a reason, never raised.
+
+    Args:
+        params: all controller parameters (gains, limits, timeouts, mode).
+        kinematics: the arm + probe model (FK, Jacobians, joint limits).
+    """
 
     def __init__(self, params: AdmittanceParams, kinematics: PandaProbeKinematics) -> None:
         self.kinematics = kinematics
@@ -140,7 +149,19 @@ class AdmittanceController:
 
     # ---------------------------------------------------------------- inputs
     def set_joint_state(self, names: list[str] | tuple[str, ...], positions: np.ndarray, now: float) -> str | None:
-        """Take a joint state (any joint order, extra joints ignored); returns why it was rejected, or None."""
+        """Take a joint state (any joint order, extra joints ignored).
+
+        Joint states that jump farther than the arm can move since the last (e.g. a simulator reset)
+        make the controller re-activate, holding the new pose.
+
+        Args:
+            names: the joint names, one per position.
+            positions: the joint positions (rad).
+            now: the receive time (s, the controller's clock).
+
+        Returns:
+            Why it was rejected (length mismatch, missing arm joints, non-finite), or None.
+        """
         positions = np.asarray(positions, dtype=float)
         if len(names) != positions.size:
             return self._reject_joint_state(f"{len(names)} joint names but {positions.size} positions")
@@ -167,7 +188,16 @@ class AdmittanceController:
         return why
 
     def set_wrench(self, values: np.ndarray, frame_id: str, now: float) -> str | None:
-        """Take an F/T reading (`wrench_filter` convention, probe frame); returns why it was rejected, or None."""
+        """Take an F/T reading (`wrench_filter` convention, probe frame).
+
+        Args:
+            values: [Fx, Fy, Fz, Mx, My, Mz] (N, N m), probe frame.
+            frame_id: the reading's frame (must be the probe frame).
+            now: the receive time (s, the controller's clock).
+
+        Returns:
+            Why it was rejected (wrong frame, length or non-finite), or None.
+        """
         why = validate_wrench_sample(values, frame_id)
         if why is not None:
             self.rejected["wrench"] += 1
@@ -178,9 +208,18 @@ class AdmittanceController:
         return None
 
     def set_target(self, position: np.ndarray, quaternion_xyzw: np.ndarray, frame_id: str, now: float) -> str | None:
-        """Take a tracking target (probe pose in world); returns why it was rejected, or None.
+        """Take a tracking target (probe pose in world).
 
         A rejected target is ignored: the previous one stays until its watchdog expires.
+
+        Args:
+            position: the probe position (3,) (m, world frame).
+            quaternion_xyzw: the probe orientation (x, y, z, w) (unit within 0.1).
+            frame_id: the target's frame (one of the world frames).
+            now: the receive time (s, the controller's clock).
+
+        Returns:
+            Why it was rejected (frame, non-finite, non-unit quaternion, outside the workspace), or None.
         """
         position = np.asarray(position, dtype=float)
         quat = np.asarray(quaternion_xyzw, dtype=float)

@@ -34,8 +34,16 @@ def damped_pinv_and_null_projector(jacobian: np.ndarray, damping: float, rank_to
     """Damped inverse ``J^T (J J^T + lambda^2 I)^-1`` and the exact null-space projector of ``J``.
 
     Both from one SVD ``J = U S V^T``: ``V diag(s / (s^2 + lambda^2)) U^T`` and ``V0 V0^T`` (``V0``:
-    right singular vectors of the singular values below ``rank_tolerance * s_max``). The projector
-    is exact, not the damped ``I - J# J``, so posture motion never leaks into the probe twist.
+    right singular vectors of the singular values below ``rank_tolerance * s_max``). The projector is
+    exact, not the damped ``I - J# J``, so posture motion never leaks into the probe twist.
+
+    Args:
+        jacobian: J (6, n).
+        damping: lambda.
+        rank_tolerance: singular values below this times the largest count as zero.
+
+    Returns:
+        (damped inverse (n, 6), null-space projector (n, n)).
     """
     u, s, vt = np.linalg.svd(jacobian, full_matrices=True)
     rank = int(np.count_nonzero(s > rank_tolerance * max(float(s[0]), 1e-12))) if s.size else 0
@@ -68,7 +76,19 @@ class DifferentialIk:
         return -down, up
 
     def solve(self, q: np.ndarray, jacobian: np.ndarray, twist: np.ndarray) -> IkResult:
-        """Joint velocities for the world-aligned probe ``twist`` [v (m/s); w (rad/s)] at ``q``."""
+        """Joint velocities for the world-aligned probe ``twist`` [v (m/s); w (rad/s)] at ``q``.
+
+        A joint whose velocity would break its position bound is fixed at the bound and the rest solved
+        again; the result is then scaled down uniformly to meet the velocity limits.
+
+        Args:
+            q: joint positions (n,) (rad).
+            jacobian: the probe Jacobian at ``q`` (6, n), world-aligned.
+            twist: the probe twist (6,) [v (m/s); w (rad/s)], world-aligned.
+
+        Returns:
+            The joint velocities (rad/s), the joints fixed at a position bound and the velocity scale.
+        """
         q = np.asarray(q, dtype=float)
         lo, hi = self.position_bounds(q)
         n = q.size

@@ -75,7 +75,15 @@ class PandaProbeKinematics:
         return self.model.velocityLimit.copy()
 
     def frame_pose(self, q: np.ndarray, frame: str) -> Pose:
-        """World pose of any model frame at ``q``."""
+        """World pose of any model frame at ``q``.
+
+        Args:
+            q: joint positions (rad).
+            frame: the model frame's name.
+
+        Returns:
+            The frame's pose in world.
+        """
         fid = self.model.getFrameId(frame)
         pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
         placement = self.data.oMf[fid]
@@ -98,6 +106,13 @@ def pose_error(current: Pose, reference: Pose) -> np.ndarray:
 
     ``dp = R^T (p - p_ref)``; the rotation vector ``r = log(R_ref^T R)`` is the same in the reference
     and the current frame, so the 6-vector is the displacement the admittance spring acts on.
+
+    Args:
+        current: the current probe pose (world).
+        reference: the reference probe pose (world).
+
+    Returns:
+        The error (6,) [m; rad], probe coordinates.
     """
     r = current.rotation
     out = np.empty(6)
@@ -107,7 +122,15 @@ def pose_error(current: Pose, reference: Pose) -> np.ndarray:
 
 
 def displace(pose: Pose, error: np.ndarray) -> Pose:
-    """The reference whose `pose_error` from ``pose`` is ``error`` (inverse of `pose_error`)."""
+    """The reference whose `pose_error` from ``pose`` is ``error`` (inverse of `pose_error`).
+
+    Args:
+        pose: the current probe pose (world).
+        error: the error (6,) [m; rad], probe coordinates.
+
+    Returns:
+        The reference pose (world).
+    """
     r_ref = pose.rotation @ pin.exp3(-np.asarray(error[3:], dtype=float))
     p_ref = pose.position - pose.rotation @ np.asarray(error[:3], dtype=float)
     return Pose(p_ref, r_ref)

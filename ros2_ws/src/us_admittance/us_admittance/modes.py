@@ -53,7 +53,15 @@ class ForceSetpoint:
         self.value = float(value)
 
     def step(self, target: float, dt: float) -> float:
-        """Move at most ``rate * dt`` towards ``target``; returns the new setpoint."""
+        """Move at most ``rate * dt`` towards ``target``; returns the new setpoint.
+
+        Args:
+            target: the force the setpoint ramps to (N).
+            dt: the period (s).
+
+        Returns:
+            The new setpoint (N).
+        """
         step = self.rate * dt
         self.value += float(np.clip(target - self.value, -step, step))
         return self.value

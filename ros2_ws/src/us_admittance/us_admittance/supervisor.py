@@ -64,7 +64,15 @@ class FaultLatch:
         return self.fault is not Fault.NONE
 
     def trip(self, fault: Fault, detail: str) -> bool:
-        """Latch ``fault`` unless one is latched already; True if this call latched it."""
+        """Latch ``fault`` unless one is latched already.
+
+        Args:
+            fault: the fault.
+            detail: what happened (for the status).
+
+        Returns:
+            True if this call latched it.
+        """
         if self.active:
             return False
         self.fault, self.detail = fault, detail
@@ -105,7 +113,14 @@ class Workspace:
     def limit_velocity(self, position: np.ndarray, velocity: np.ndarray) -> tuple[np.ndarray, bool]:
         """Remove the outward part of ``velocity`` (world, m/s) at or beyond the boundary.
 
-        Returns (velocity, True if something was removed). Inside the cylinder nothing changes.
+        Inside the cylinder nothing changes.
+
+        Args:
+            position: the probe position (3,) (m, world frame).
+            velocity: the probe linear velocity (3,) (m/s, world frame).
+
+        Returns:
+            (velocity, True if something was removed).
         """
         p = np.asarray(position, dtype=float)
         v = np.array(velocity, dtype=float)
@@ -126,7 +141,15 @@ class Workspace:
 
 
 def clamp_norm(vector: np.ndarray, limit: float) -> tuple[np.ndarray, bool]:
-    """Scale ``vector`` down to norm ``limit`` if longer; (vector, True if scaled)."""
+    """Scale ``vector`` down to norm ``limit`` if longer.
+
+    Args:
+        vector: the vector.
+        limit: the largest norm.
+
+    Returns:
+        (vector, True if scaled).
+    """
     vector = np.asarray(vector, dtype=float)
     norm = math.sqrt(float(vector @ vector))
     if norm <= limit:
@@ -144,7 +167,16 @@ class TwistLimiter:
         self.max_angular_step = float(max_angular_acc) * dt
 
     def limit(self, twist: np.ndarray, previous: np.ndarray) -> tuple[np.ndarray, set[str]]:
-        """Clamp ``twist`` given the ``previous`` command (same frame); returns (twist, limits hit)."""
+        """Clamp ``twist`` in speed, then in acceleration from the ``previous`` command.
+
+        Args:
+            twist: the twist (6,) [v (m/s); w (rad/s)].
+            previous: the previous command (6,), the same frame.
+
+        Returns:
+            (twist, the limits hit: "linear_velocity", "angular_velocity", "linear_acceleration",
+            "angular_acceleration").
+        """
         hits: set[str] = set()
         out = np.asarray(twist, dtype=float).copy()
         out[:3], hit = clamp_norm(out[:3], self.max_linear)
@@ -165,7 +197,16 @@ class TwistLimiter:
 
 
 def clamp_joint_step(qdot: np.ndarray, max_step_rad: float, dt: float) -> tuple[np.ndarray, bool]:
-    """Scale ``qdot`` uniformly so no joint moves more than ``max_step_rad`` in one period."""
+    """Scale ``qdot`` uniformly so no joint moves more than ``max_step_rad`` in one period.
+
+    Args:
+        qdot: joint velocities (rad/s).
+        max_step_rad: the largest joint step in one period (rad).
+        dt: the period (s).
+
+    Returns:
+        (joint velocities, True if scaled).
+    """
     qdot = np.asarray(qdot, dtype=float)
     largest = float(np.max(np.abs(qdot))) * dt
     if largest <= max_step_rad:

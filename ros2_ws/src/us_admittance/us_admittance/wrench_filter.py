@@ -30,7 +30,15 @@ def contact_force(wrench: np.ndarray) -> float:
 
 
 def validate_wrench_sample(values: np.ndarray, frame_id: str) -> str | None:
-    """Why a received wrench sample is unusable (wrong frame, length or non-finite), or None."""
+    """Why a received wrench sample is unusable (wrong frame, length or non-finite), or None.
+
+    Args:
+        values: [Fx, Fy, Fz, Mx, My, Mz] (N, N m).
+        frame_id: the sample's frame (must be the probe frame).
+
+    Returns:
+        The reason, or None when usable.
+    """
     if frame_id != WRENCH_FRAME:
         return f"wrench frame_id '{frame_id}', expected '{WRENCH_FRAME}'"
     values = np.asarray(values, dtype=float)
@@ -45,8 +53,15 @@ def tool_gravity_reading(rotation_world_probe: np.ndarray, mass_kg: float, com_p
     """What the sensor reads at rest, out of contact, from the tool's weight (6,), probe frame.
 
     The flange holds the tool up: force ``-W``, moment about the probe origin ``-(c x W)``, with
-    ``W = m g`` in probe coordinates. ``rotation_world_probe``: columns = probe axes in world;
-    ``com_probe_m``: centre of gravity of everything below the sensor, probe frame (m).
+    ``W = m g`` in probe coordinates.
+
+    Args:
+        rotation_world_probe: the probe rotation (3, 3): columns = probe axes in world.
+        mass_kg: the mass of everything below the sensor (kg).
+        com_probe_m: its centre of gravity (3,) (m, probe frame).
+
+    Returns:
+        [force (N), moment (N m)] (6,), probe frame.
     """
     wx, wy, wz = mass_kg * (np.asarray(rotation_world_probe).T @ GRAVITY_WORLD)
     cx, cy, cz = com_probe_m
@@ -54,12 +69,28 @@ def tool_gravity_reading(rotation_world_probe: np.ndarray, mass_kg: float, com_p
 
 
 def external_wrench(reading: np.ndarray, gravity_reading: np.ndarray) -> np.ndarray:
-    """Wrench the environment exerts on the probe from a reading and its tool-weight part."""
+    """Wrench the environment exerts on the probe from a reading and its tool-weight part.
+
+    Args:
+        reading: the sensor reading (6,) (N, N m), probe frame.
+        gravity_reading: the tool-weight part of it (6,) (`tool_gravity_reading`).
+
+    Returns:
+        The external wrench (6,) (N, N m), probe frame.
+    """
     return -(np.asarray(reading, dtype=float) - gravity_reading)
 
 
 def deadband(values: np.ndarray, threshold: np.ndarray | float) -> np.ndarray:
-    """Soft deadband: zero inside ``+-threshold``, shifted towards zero by it outside (continuous)."""
+    """Soft deadband: zero inside ``+-threshold``, shifted towards zero by it outside (continuous).
+
+    Args:
+        values: the values.
+        threshold: the deadband half-width, scalar or per value (>= 0).
+
+    Returns:
+        The deadbanded values.
+    """
     values = np.asarray(values, dtype=float)
     return np.sign(values) * np.maximum(np.abs(values) - threshold, 0.0)
 
@@ -86,7 +117,15 @@ class ExponentialFilter:
 
 
 def check_tare(bias: np.ndarray, max_force_n: float) -> str | None:
-    """Why a measured tare bias must not be used (force part above ``max_force_n``), or None."""
+    """Why a measured tare bias must not be used (force part above ``max_force_n``), or None.
+
+    Args:
+        bias: the bias (6,) (N, N m) measured at rest after tool compensation.
+        max_force_n: the largest force magnitude accepted (N).
+
+    Returns:
+        The reason (probe in contact, wrong tool mass / centre, reversed sign), or None.
+    """
     magnitude = float(np.linalg.norm(bias[:3]))
     if magnitude > max_force_n:
         return (f"tare refused: {magnitude:.2f} N at rest after tool compensation exceeds {max_force_n} N "
@@ -104,11 +143,27 @@ class WrenchProcessor:
         self.filter = ExponentialFilter(time_constant_s, dt)
 
     def compensate(self, reading: np.ndarray, rotation_world_probe: np.ndarray) -> np.ndarray:
-        """External wrench on the probe, minus the tare bias (probe frame, N / N m)."""
+        """External wrench on the probe, minus the tare bias (probe frame, N / N m).
+
+        Args:
+            reading: the sensor reading (6,) (N, N m), probe frame.
+            rotation_world_probe: the probe rotation (3, 3) in world.
+
+        Returns:
+            The compensated external wrench (6,), probe frame.
+        """
         gravity = tool_gravity_reading(rotation_world_probe, self.tool_mass_kg, self.tool_com_m)
         return external_wrench(reading, gravity) - self.bias
 
     def update(self, reading: np.ndarray, rotation_world_probe: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One control cycle: (external wrench, filtered external wrench)."""
+        """One control cycle: (external wrench, filtered external wrench).
+
+        Args:
+            reading: the sensor reading (6,) (N, N m), probe frame.
+            rotation_world_probe: the probe rotation (3, 3) in world.
+
+        Returns:
+            (compensated external wrench (6,), its low-pass filtered value (6,)), probe frame.
+        """
         compensated = self.compensate(reading, rotation_world_probe)
         return compensated, self.filter.update(compensated)
