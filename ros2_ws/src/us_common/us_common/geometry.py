@@ -46,9 +46,16 @@ class Pose:
     def from_quaternion(cls, position, xyzw) -> "Pose":
         """Pose from a position (3,) and a quaternion (x, y, z, w), normalised first.
 
+        Args:
+            position: the position (3,) (m).
+            xyzw: the orientation quaternion (x, y, z, w), any non-zero norm.
+
+        Returns:
+            The pose.
+
         Raises:
-            ValueError: the position is not 3 finite numbers or the quaternion not 4 finite
-                numbers of non-zero norm.
+            ValueError: the position is not 3 finite numbers or the quaternion not 4 finite numbers of
+                non-zero norm.
         """
         p = np.asarray(position, dtype=float)
         q = np.asarray(xyzw, dtype=float)

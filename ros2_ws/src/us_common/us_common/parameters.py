@@ -115,6 +115,13 @@ class ParameterSpec:
 def check_values(specs: Iterable[ParameterSpec], values: Mapping[str, Any]) -> dict[str, Any]:
     """{name: checked value} of every spec, defaults for the names ``values`` lacks.
 
+    Args:
+        specs: the parameter specs.
+        values: {name: value} given.
+
+    Returns:
+        {name: checked value} of every spec.
+
     Raises:
         ParameterError: a value fails its spec, or ``values`` names a parameter no spec has.
     """
@@ -127,7 +134,15 @@ def check_values(specs: Iterable[ParameterSpec], values: Mapping[str, Any]) -> d
 
 
 def flatten_parameters(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested YAML mapping -> {dotted name: value}."""
+    """Nested YAML mapping -> {dotted name: value}.
+
+    Args:
+        tree: the nested mapping.
+        prefix: prepended to every name (ends with "." when not empty).
+
+    Returns:
+        {dotted name: value}.
+    """
     out: dict[str, Any] = {}
     for key, value in tree.items():
         name = f"{prefix}{key}"
@@ -140,6 +155,13 @@ def flatten_parameters(tree: Mapping[str, Any], prefix: str = "") -> dict[str, A
 
 def read_parameter_file(path: str | Path, node: str = "/**") -> dict[str, Any]:
     """{dotted name: value} of one node's ``ros__parameters`` in a ROS parameter file.
+
+    Args:
+        path: the YAML parameter file.
+        node: the node's key in the file (default "/**", every node).
+
+    Returns:
+        {dotted name: value}.
 
     Raises:
         ValueError: the file has no ``ros__parameters`` for ``node``.

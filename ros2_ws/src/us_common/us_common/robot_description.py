@@ -169,9 +169,15 @@ def panda_probe_urdf_text(probe: ProbeGeometry = DEFAULT_PROBE) -> str:
 def panda_probe_urdf_path(probe: ProbeGeometry = DEFAULT_PROBE, cache_dir: str | os.PathLike | None = None) -> Path:
     """Write (once) and return the path of the arm + probe URDF.
 
-    The file goes to ``cache_dir`` (default ``$XDG_CACHE_HOME/us_scan`` or ``~/.cache/us_scan``);
-    its name carries a hash of its content, so different probe geometries never collide and a
+    The file's name carries a hash of its content, so different probe geometries never collide and a
     stale file is never reused.
+
+    Args:
+        probe: the probe geometry.
+        cache_dir: where the file goes (default ``$XDG_CACHE_HOME/us_scan`` or ``~/.cache/us_scan``).
+
+    Returns:
+        The URDF's path.
     """
     import hashlib
 

@@ -53,6 +53,13 @@ def image_from_msg(msg: Image, encodings: Sequence[str] = IMAGE_ENCODINGS) -> np
 def fill_image(msg: Image, image: np.ndarray) -> Image:
     """Write a (H, W) array into ``msg``: uint8 / bool as mono8 (bool as 0 / 255), floats as 32FC1.
 
+    Args:
+        msg: the sensor_msgs/Image to fill (its header is kept).
+        image: the 2-D uint8, bool or floating-point array.
+
+    Returns:
+        ``msg``.
+
     Raises:
         ValueError: not a 2-D uint8, bool or floating-point array.
     """
@@ -75,12 +82,27 @@ def fill_image(msg: Image, image: np.ndarray) -> Image:
 
 
 def image_msg(image: np.ndarray, header: Header | None = None) -> Image:
-    """A new Image of a (H, W) array (see `fill_image`) with ``header``."""
+    """A new Image of a (H, W) array (see `fill_image`) with ``header``.
+
+    Args:
+        image: the 2-D uint8, bool or floating-point array.
+        header: the header (default an empty one).
+
+    Returns:
+        The sensor_msgs/Image.
+    """
     return fill_image(Image(header=header if header is not None else Header()), image)
 
 
 def labelled_array(labels: Sequence[str], values: Sequence[float]) -> Float32MultiArray:
     """Float32MultiArray of ``values`` with one dimension labelled ``"a,b,c"`` (the values' names).
+
+    Args:
+        labels: the values' names.
+        values: the values.
+
+    Returns:
+        The std_msgs/Float32MultiArray.
 
     Raises:
         ValueError: ``labels`` and ``values`` differ in length.
@@ -92,7 +114,12 @@ def labelled_array(labels: Sequence[str], values: Sequence[float]) -> Float32Mul
 
 
 def set_stamp(header: Header, ns: int) -> None:
-    """Set a header's stamp to ``ns`` nanoseconds."""
+    """Set a header's stamp to ``ns`` nanoseconds.
+
+    Args:
+        header: the std_msgs/Header to change.
+        ns: the time (ns).
+    """
     header.stamp.sec, header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
 
 
@@ -102,7 +129,15 @@ def stamp_key(header: Header) -> tuple[int, int]:
 
 
 def fill_pose(msg: PoseMsg, pose: Pose) -> PoseMsg:
-    """Write a `Pose` into a geometry_msgs/Pose."""
+    """Write a `Pose` into a geometry_msgs/Pose.
+
+    Args:
+        msg: the geometry_msgs/Pose to fill.
+        pose: the pose (m).
+
+    Returns:
+        ``msg``.
+    """
     msg.position.x, msg.position.y, msg.position.z = (float(v) for v in pose.position)
     o = msg.orientation
     o.x, o.y, o.z, o.w = (float(v) for v in pose.quaternion())
@@ -122,7 +157,15 @@ def wrench_to_array(msg: Wrench) -> np.ndarray:
 
 
 def fill_wrench(msg: Wrench, values: Sequence[float]) -> Wrench:
-    """Write [Fx, Fy, Fz, Mx, My, Mz] into a geometry_msgs/Wrench."""
+    """Write [Fx, Fy, Fz, Mx, My, Mz] into a geometry_msgs/Wrench.
+
+    Args:
+        msg: the geometry_msgs/Wrench to fill.
+        values: [Fx, Fy, Fz, Mx, My, Mz] (N, N m).
+
+    Returns:
+        ``msg``.
+    """
     f, t = msg.force, msg.torque
     f.x, f.y, f.z, t.x, t.y, t.z = (float(v) for v in values)
     return msg

@@ -149,7 +149,15 @@ def _destroy(node: Node) -> None:
 
 
 def node_main(make_node: Callable[..., Node], name: str) -> Callable[[list[str] | None], int]:
-    """A ``main(args=None) -> exit code`` for ``make_node``, for the package's console script."""
+    """A ``main(args=None) -> exit code`` for ``make_node``, for the package's console script.
+
+    Args:
+        make_node: builds the node (called by `run_node`).
+        name: the executable's name (for messages and the entry point's docstring).
+
+    Returns:
+        The entry point: runs the node until it is stopped and returns the exit code.
+    """
 
     def main(args: list[str] | None = None) -> int:
         return run_node(make_node, args, name=name)

@@ -73,12 +73,32 @@ class TopicProbe:
             self._thread.start()
 
     def publisher(self, msg_type: type, topic: str, qos: QoSProfile | int):
-        """A publisher on the probe node."""
+        """A publisher on the probe node.
+
+        Args:
+            msg_type: the message class.
+            topic: the topic.
+            qos: the QoS profile or depth.
+
+        Returns:
+            The rclpy publisher.
+        """
         return self.node.create_publisher(msg_type, topic, qos)
 
     def record(self, msg_type: type, topic: str, qos: QoSProfile | int, key: str | None = None,
                keep: bool = True) -> str:
-        """Subscribe and keep the latest message (and, with ``keep``, all of them) under ``key``."""
+        """Subscribe and keep the latest message (and, with ``keep``, all of them) under ``key``.
+
+        Args:
+            msg_type: the message class.
+            topic: the topic.
+            qos: the QoS profile or depth.
+            key: the name to keep them under (default: the topic).
+            keep: keep every message, not only the latest.
+
+        Returns:
+            The key.
+        """
         key = key or topic
         self._logs[key] = []
 
@@ -110,11 +130,36 @@ class TopicProbe:
 
     def wait_for(self, condition: Callable[[], T], what: str, timeout_s: float = WAIT_S,
                  each: Callable[[], None] | None = None) -> T:
-        """`wait_for`, spinning this probe meanwhile."""
+        """`wait_for`, spinning this probe meanwhile.
+
+        Args:
+            condition: what to wait for (until it returns something truthy).
+            what: named in the AssertionError when the deadline passes.
+            timeout_s: the deadline (s of wall time).
+            each: called before every check (e.g. to publish an input again).
+
+        Returns:
+            The condition's truthy value.
+
+        Raises:
+            AssertionError: the deadline passed.
+        """
         return wait_for(condition, what, timeout_s, each, step=lambda: self.spin_once(POLL_S))
 
     def call(self, client, request, timeout_s: float = WAIT_S):
-        """Call a service and wait for its response."""
+        """Call a service and wait for its response.
+
+        Args:
+            client: the rclpy service client.
+            request: the request.
+            timeout_s: how long to wait for the service, then for the response (s of wall time).
+
+        Returns:
+            The response.
+
+        Raises:
+            AssertionError: the service is not available or does not answer in time.
+        """
         assert client.wait_for_service(timeout_sec=timeout_s), f"service {client.srv_name} not available"
         future = client.call_async(request)
         self.wait_for(future.done, f"the response of {client.srv_name}", timeout_s)
