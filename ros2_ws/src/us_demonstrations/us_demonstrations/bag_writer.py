@@ -169,7 +169,10 @@ def cdr_header_stamp_ns(data: bytes | memoryview) -> int:
 
 
 class BagWriter:
-    """Writes one demonstration bag; see the module docstring.
+    """Writes one demonstration as a rosbag2 MCAP bag, moved into place only by `close`.
+
+    The partial-bag scheme, the log-time rule and the QoS stored per connection are in the module
+    docstring.
 
     Use as a context manager (closes on success, aborts on an exception)::
 
@@ -317,7 +320,20 @@ class BagWriter:
         return stamp
 
     def write_message(self, topic: str, msg: Any, receive_time_ns: int | None = None) -> int:
-        """Serialize a rosbags message object (of `TYPESTORE`) and write it (see `write_serialized`)."""
+        """Serialize a rosbags message object (of `TYPESTORE`) and write it (see `write_serialized`).
+
+        Args:
+            topic: a topic of this bag.
+            msg: the message, of the topic's type.
+            receive_time_ns: the receive time on the recorder's clock (ns); needed unless the message's
+                header stamp is used.
+
+        Returns:
+            The log time written (ns).
+
+        Raises:
+            ValueError: the message is not of the topic's type (and as for `write_serialized`).
+        """
         spec = self._spec(topic)
         if getattr(msg, "__msgtype__", None) != spec.msgtype:
             raise ValueError(f"{topic} holds {spec.msgtype}, got {getattr(msg, '__msgtype__', type(msg).__name__)}")

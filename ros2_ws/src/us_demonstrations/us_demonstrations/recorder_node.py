@@ -69,8 +69,18 @@ SPECS: tuple[ParameterSpec, ...] = (
 
 
 def subscription_qos(kind: QosKind, depth: int) -> QoSProfile:
-    """The QoS a recorder subscribes a topic of ``kind`` with: the publisher's reliability and
-    durability, a deep keep-last queue (latched: the last message only)."""
+    """The QoS a recorder subscribes a topic of ``kind`` with.
+
+    The publisher's reliability and durability, with a deep keep-last queue (latched: the last
+    message only).
+
+    Args:
+        kind: the topic's QoS kind in the contract.
+        depth: the keep-last queue depth (not used for latched topics).
+
+    Returns:
+        The QoS profile.
+    """
     if kind is QosKind.LATCHED:
         return qos.LATCHED
     reliability = ReliabilityPolicy.BEST_EFFORT if kind is QosKind.SENSOR_DATA else ReliabilityPolicy.RELIABLE

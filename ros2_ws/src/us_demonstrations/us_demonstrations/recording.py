@@ -59,7 +59,14 @@ class SequenceTracker:
         self._unnumbered: dict[str, int] = {}
 
     def add(self, topic: str, source: str, sequence: int | None) -> None:
-        """One received message; ``sequence`` None (the middleware gives none) counts it as published."""
+        """Count one received message.
+
+        Args:
+            topic: the topic.
+            source: the publisher (sequence numbers are per topic and source).
+            sequence: its publication sequence number; None or <= 0 (the middleware gives none) counts
+                it as published.
+        """
         if sequence is None or sequence <= 0:
             self._unnumbered[topic] = self._unnumbered.get(topic, 0) + 1
             return
@@ -161,7 +168,17 @@ class Recording:
         return self
 
     def offer(self, topic: str, data: bytes, receive_ns: int, sequence: int | None = None, source: str = "") -> None:
-        """Queue one received message (cheap: called from the subscription callback)."""
+        """Queue one received message (cheap: called from the subscription callback).
+
+        Messages of topics not recorded are ignored.
+
+        Args:
+            topic: the topic.
+            data: the serialized CDR bytes.
+            receive_ns: the receive time (ns).
+            sequence: its publication sequence number, if the middleware gives one.
+            source: the publisher (for the sequence count).
+        """
         if topic not in self._topics:
             return
         with self._lock:

@@ -37,7 +37,12 @@ CENTRED_KEY = "centred"
 
 
 class QosKind(enum.Enum):
-    """The three QoS profiles of the contract (module docstring)."""
+    """The three QoS profiles of the contract.
+
+    ``SENSOR_DATA``: best effort, volatile, keep last 5 (rclpy's ``qos_profile_sensor_data``);
+    ``RELIABLE``: reliable, volatile, keep last 10; ``LATCHED``: reliable, transient local, keep last
+    1 (a late subscriber gets the last message).
+    """
 
     SENSOR_DATA = "sensor_data"
     RELIABLE = "reliable"
