@@ -194,7 +194,16 @@ class RunningNode:
 
 
 class Graph:
-    """A running set of node processes; a context manager that always stops them."""
+    """A running set of node processes; a context manager that always stops them.
+
+    Args:
+        specs: the nodes (unique names).
+        log_dir: where each node's log goes.
+        env: the nodes' environment (default: this process's).
+
+    Raises:
+        ValueError: duplicate node names.
+    """
 
     def __init__(self, specs: Sequence[NodeSpec], log_dir: str | os.PathLike,
                  env: Mapping[str, str] | None = None) -> None:

@@ -54,7 +54,18 @@ def damped_pinv_and_null_projector(jacobian: np.ndarray, damping: float, rank_to
 
 
 class DifferentialIk:
-    """Damped least-squares IK with joint position/velocity limits and a null-space posture."""
+    """Damped least-squares IK with joint position/velocity limits and a null-space posture.
+
+    Args:
+        lower: lower joint position limits (rad).
+        upper: upper joint position limits (rad).
+        velocity_limits: joint velocity limits (rad/s).
+        damping: lambda of the damped inverse.
+        margin_rad: within this of a position limit the velocity towards it falls linearly to zero
+            (rad).
+        posture: the posture the null-space motion pulls towards (rad).
+        posture_gain: the gain of that pull (1/s).
+    """
 
     def __init__(self, lower: np.ndarray, upper: np.ndarray, velocity_limits: np.ndarray, *,
                  damping: float, margin_rad: float, posture: np.ndarray, posture_gain: float) -> None:

@@ -41,7 +41,15 @@ class KinematicState:
 
 
 class PandaProbeKinematics:
-    """Pinocchio model of the arm; FK and Jacobians of any frame, by default ``probe``."""
+    """Pinocchio model of the arm; FK and Jacobians of any frame, by default ``probe``.
+
+    Args:
+        urdf_path: the arm + probe URDF.
+        tip_frame: the frame FK and Jacobians refer to by default.
+
+    Raises:
+        ValueError: the URDF's movable joints are not the arm's, or it has no ``tip_frame``.
+    """
 
     def __init__(self, urdf_path: str | Path, tip_frame: str = PROBE_FRAME) -> None:
         self.model = pin.buildModelFromUrdf(str(urdf_path))

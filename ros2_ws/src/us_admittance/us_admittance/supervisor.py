@@ -158,7 +158,15 @@ def clamp_norm(vector: np.ndarray, limit: float) -> tuple[np.ndarray, bool]:
 
 
 class TwistLimiter:
-    """Clamps a twist [v; w] on speed and on change per cycle (acceleration), keeping directions."""
+    """Clamps a twist [v; w] on speed and on change per cycle (acceleration), keeping directions.
+
+    Args:
+        max_linear: the largest linear speed (m/s).
+        max_angular: the largest angular speed (rad/s).
+        max_linear_acc: the largest linear acceleration (m/s^2).
+        max_angular_acc: the largest angular acceleration (rad/s^2).
+        dt: the control period (s).
+    """
 
     def __init__(self, max_linear: float, max_angular: float, max_linear_acc: float, max_angular_acc: float,
                  dt: float) -> None:
@@ -217,9 +225,15 @@ def clamp_joint_step(qdot: np.ndarray, max_step_rad: float, dt: float) -> tuple[
 class Retraction:
     """After a force fault: move the probe ``distance`` along -z of its fault-time axis, then stop.
 
-    The goal is fixed when the fault latches (position ``p0 - distance * z0``, orientation kept);
-    a proportional servo with its speed capped at ``speed`` drives there and reports completion
-    within ``tolerance``.
+    The goal is fixed when the fault latches (position ``p0 - distance * z0``, orientation kept); a
+    proportional servo with its speed capped at ``speed`` drives there and reports completion within
+    ``TOLERANCE_M``.
+
+    Args:
+        start: the probe pose when the fault latched (world).
+        distance: how far to retract (m).
+        speed: the largest linear speed (m/s).
+        max_angular: the largest angular speed of the servo (rad/s).
     """
 
     GAIN_PER_S = 4.0  # servo gain (1/s): with a 10 mm/s cap the last 2.5 mm are slowed down

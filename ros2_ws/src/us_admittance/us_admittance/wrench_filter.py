@@ -96,7 +96,12 @@ def deadband(values: np.ndarray, threshold: np.ndarray | float) -> np.ndarray:
 
 
 class ExponentialFilter:
-    """First-order low-pass ``y += alpha (x - y)``, ``alpha = 1 - exp(-dt / tau)`` (tau = 0: pass)."""
+    """First-order low-pass ``y += alpha (x - y)``, ``alpha = 1 - exp(-dt / tau)`` (tau = 0: pass).
+
+    Args:
+        time_constant_s: tau (s; <= 0 passes the input through).
+        dt: the sample period (s).
+    """
 
     def __init__(self, time_constant_s: float, dt: float) -> None:
         self.alpha = 1.0 if time_constant_s <= 0.0 else 1.0 - math.exp(-dt / time_constant_s)
@@ -134,7 +139,14 @@ def check_tare(bias: np.ndarray, max_force_n: float) -> str | None:
 
 
 class WrenchProcessor:
-    """Sensor reading -> external wrench (tool weight and tare bias removed) and its filtered value."""
+    """Sensor reading -> external wrench (tool weight and tare bias removed) and its filtered value.
+
+    Args:
+        tool_mass_kg: the mass of everything below the sensor (kg).
+        tool_com_m: its centre of gravity (3,) (m, probe frame).
+        time_constant_s: the low-pass time constant (s).
+        dt: the control period (s).
+    """
 
     def __init__(self, tool_mass_kg: float, tool_com_m: np.ndarray, time_constant_s: float, dt: float) -> None:
         self.tool_mass_kg = float(tool_mass_kg)

@@ -16,7 +16,12 @@ KINDS = (bool, int, float, str)
 
 
 class ParameterError(ValueError):
-    """A parameter value that cannot be used; ``name`` is the ROS parameter name."""
+    """A parameter value that cannot be used; ``name`` is the ROS parameter name.
+
+    Args:
+        name: the ROS parameter name.
+        message: what is wrong (the error reads "parameter 'name': message").
+    """
 
     def __init__(self, name: str, message: str) -> None:
         super().__init__(f"parameter '{name}': {message}")

@@ -36,7 +36,17 @@ def _mix(h: np.ndarray) -> np.ndarray:
 
 
 class TissueField:
-    """Random but reproducible tissue properties for one phantom (``seed`` picks the phantom)."""
+    """Random but reproducible tissue properties for one phantom (``seed`` picks the phantom).
+
+    Args:
+        seed: picks the phantom's scatterers and echogenicity field.
+        voxel_m: the scatterer grid spacing (m, > 0).
+        waves: the number of plane waves summed into the echogenicity field.
+        wavelength_range_m: (low, high) range the waves' wavelengths are drawn from (m).
+
+    Raises:
+        ValueError: ``voxel_m`` <= 0.
+    """
 
     def __init__(self, seed: int, voxel_m: float = 0.15e-3, waves: int = 4,
                  wavelength_range_m: tuple[float, float] = (4e-3, 16e-3)) -> None:

@@ -134,7 +134,13 @@ def coupling_from_indentation(indentation_m: np.ndarray, params: RenderParams) -
 
 
 class UltrasoundRenderer:
-    """Renders frames of one tissue (``tissue_seed``) with fixed parameters; reuse it per stream."""
+    """Renders frames of one tissue (``tissue_seed``) with fixed parameters; reuse it per stream.
+
+    Args:
+        params: the render parameters (PSF, attenuation, gain, noise, coupling).
+        plane: the image plane (size and pixel spacing).
+        tissue_seed: picks the tissue field and the noise bank.
+    """
 
     def __init__(self, params: RenderParams = RenderParams(), plane: ImagePlane = ImagePlane(),
                  tissue_seed: int = 0) -> None:

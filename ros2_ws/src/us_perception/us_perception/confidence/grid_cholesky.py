@@ -418,12 +418,19 @@ class GridCholesky:
     """Solves A x = b for the lower-triangular CSC pattern of one LatticePattern (not thread-safe).
 
     `factorise(weights)`, `apply_inverse(rhs)`, `solve(weights, rhs)`, like solver.LaplacianSolver
-    but fed the image's edge weights (the flat buffer of lattice.edge_weight_buffer) instead of
-    the matrix values: the kernel adds up the diagonal itself. Raises KernelUnavailable if the C
-    kernel cannot be built.
-    `threads` = 2 factorises and solves the two halves of the image (the two subtrees below the
-    first cut) at once on two threads; the result equals `threads` = 1 to ~1e-15 (only the
-    order of one sum in the forward solve differs).
+    but fed the image's edge weights (the flat buffer of lattice.edge_weight_buffer) instead of the
+    matrix values: the kernel adds up the diagonal itself.
+
+    Args:
+        pattern: the lattice pattern of the image shape.
+        leaf_size: the largest leaf of the nested dissection (unknowns).
+        threads: 1, or 2 to factorise and solve the two halves of the image (the two subtrees below
+            the first cut) at once on two threads; the result equals ``threads`` = 1 to ~1e-15 (only
+            the order of one sum in the forward solve differs).
+
+    Raises:
+        KernelUnavailable: the C kernel cannot be built.
+        ValueError: ``threads`` is not 1 or 2.
     """
 
     def __init__(self, pattern: LatticePattern, leaf_size: int = 16, threads: int = 1) -> None:

@@ -44,12 +44,23 @@ SOLVERS = ("auto", "grid", "cholmod")
 class ConfidenceMapper:
     """Callable image (H, W) -> confidence map (H, W) float64 in [0, 1], keeping state between frames.
 
-    With downsample == 1 the result equals `confidence_map` to solver round-off (~1e-10).
-    `solver`: "grid" (grid_cholesky.py; RuntimeError if its C kernel cannot be built), "cholmod",
-    or "auto" (grid if it builds, else cholmod). `threads` (1 or 2): cores the grid solver uses
-    for one frame (the two image halves at once); None (default) takes 2 when this process may
-    run on at least 2 cores. CHOLMOD always uses one.
-    Not thread-safe: use one mapper per thread.
+    With downsample == 1 the result equals `confidence_map` to solver round-off (~1e-10). Not
+    thread-safe: use one mapper per thread.
+
+    Args:
+        alpha: depth attenuation coefficient (>= 0).
+        beta: random-walk edge weight coefficient (> 0).
+        gamma: horizontal / diagonal edge penalty (>= 0).
+        downsample: integer block-averaging factor (1: exact resolution; > 1: the map of the
+            block-averaged image, bilinearly upsampled).
+        solver: "grid" (grid_cholesky.py), "cholmod", or "auto" (grid if it builds, else cholmod).
+        threads: 1 or 2 cores the grid solver uses for one frame (the two image halves at once);
+            None (default) takes 2 when this process may run on at least 2 cores. CHOLMOD always
+            uses one.
+
+    Raises:
+        ValueError: invalid parameters, downsample, solver or threads.
+        RuntimeError: solver "grid" and its C kernel cannot be built.
     """
 
     def __init__(

@@ -61,11 +61,22 @@ class ConfidenceMapPool:
     """Confidence maps (H, W) float64 in [0, 1] of frames, computed on `workers` threads or processes.
 
     `submit(image)` returns a Future; `map(frames)` yields the maps in frame order with up to
-    `workers` frames in flight; calling the pool maps one image and waits (thread-safe, so
-    `workers` threads calling it keep all workers busy). Use as a context manager or `close()`.
-    `image_shape` (H, W), if known, has each worker build its solver for that shape as it starts
-    instead of on its first frame. `threads`
-    is each worker's ConfidenceMapper(threads=...): workers x threads cores in all.
+    `workers` frames in flight; calling the pool maps one image and waits (thread-safe, so `workers`
+    threads calling it keep all workers busy). Use as a context manager or `close()`.
+
+    Args:
+        alpha: depth attenuation coefficient (>= 0).
+        beta: random-walk edge weight coefficient (> 0).
+        gamma: horizontal / diagonal edge penalty (>= 0).
+        workers: the number of workers (integer >= 1).
+        downsample: as for `ConfidenceMapper`.
+        solver: as for `ConfidenceMapper` (grid runs on threads, cholmod on processes).
+        image_shape: (H, W), if known: each worker builds its solver for that shape as it starts
+            instead of on its first frame.
+        threads: each worker's ConfidenceMapper(threads=...): workers x threads cores in all.
+
+    Raises:
+        ValueError: invalid parameters, workers or image shape.
     """
 
     def __init__(
