@@ -10,7 +10,7 @@ One scan (`ScanMachine` gives the states, the quality gate and the safety rules)
    features [area, centroid lateral, centroid depth, confidence moment] at t with the duration
    estimated online (`phase.PhaseTracker`); the predicted motion (start probe frame), mirrored for
    the -y side, becomes the predicted path in world through the start pose; the target is the
-   predicted pose ``lookahead_s`` ahead on it;
+   predicted pose ``lookahead_s`` ahead on it, with the probe's own beam axis (``beam_from_probe``);
    While following, two guards keep the seroma in the image: the target's lateral offset from the
    probe (probe x) stays within ``lateral_guard_m`` of the seroma centroid's lateral offset (the
    image shift of the centroid equals the lateral probe motion, so a target further off would
