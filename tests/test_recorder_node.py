@@ -121,8 +121,12 @@ def test_a_recording_holds_every_message_and_the_latched_topics(recorder, tmp_pa
     waiting = probe.trigger("/recorder/start")
     assert not waiting.success and waiting.message.startswith("waiting for /sim/scenario 's099'")
     probe.set(scenario_name="s042")
-    started = probe.trigger("/recorder/start")
-    assert started.success, started.message
+    # the latched scenario reaches the recorder once discovery has matched the two (a moment on a busy
+    # machine): until then the start is refused with "waiting for /sim/scenario", as `usscan record` expects
+    answers: list = []
+    probe.wait_for(lambda: answers.append(probe.trigger("/recorder/start")) or answers[-1].success,
+                   "the recorder to start once it holds /sim/scenario 's042'")
+    assert all(a.message.startswith("waiting for /sim/scenario 's042'") for a in answers[:-1]), answers
     again = probe.trigger("/recorder/start")
     assert not again.success and "already recording" in again.message
 
