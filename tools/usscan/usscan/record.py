@@ -33,6 +33,7 @@ from typing import Any
 
 from .graphs import join_hint, registered
 from .orchestrator import Graph, NodeDied, NodeSpec
+from .robot_graph import robot_graph_specs
 
 EXIT_ALL_CENTRED = 0
 EXIT_SOME_FAILED = 1
@@ -114,12 +115,7 @@ def graph_specs(scenario_file: Path, out_dir: Path, images: bool, real_time_fact
         The node specs.
     """
     return [
-        NodeSpec("us_sim_bridge", "sim_node", params_files=["config/sim.yaml"],
-                 parameters={"scenario_file": str(scenario_file), "scenario_index": 0,
-                             "real_time_factor": real_time_factor}),
-        NodeSpec("us_perception", "segmentation_node", params_files=["config/segmentation.yaml"]),
-        NodeSpec("us_perception", "confidence_node", params_files=["config/confidence.yaml"]),
-        NodeSpec("us_admittance", "admittance_node", params_files=["config/admittance.yaml"]),
+        *robot_graph_specs(scenario_file, real_time_factor),
         NodeSpec("us_sim_bridge", "clinician_node", params_files=["config/clinician.yaml"],
                  parameters={"seed": seed}),
         NodeSpec("us_demonstrations", "recorder_node", params_files=["config/recorder.yaml"],

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..orchestrator import Graph, NodeSpec
+from ..robot_graph import robot_graph_specs
 
 if TYPE_CHECKING:
     from .session import ScanSession
@@ -61,12 +62,7 @@ def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR)
         The node specs.
     """
     return [
-        NodeSpec("us_sim_bridge", "sim_node", params_files=["config/sim.yaml"],
-                 parameters={"scenario_file": str(scenario_file), "scenario_index": 0,
-                             "real_time_factor": real_time_factor}),
-        NodeSpec("us_perception", "segmentation_node", params_files=["config/segmentation.yaml"]),
-        NodeSpec("us_perception", "confidence_node", params_files=["config/confidence.yaml"]),
-        NodeSpec("us_admittance", "admittance_node", params_files=["config/admittance.yaml"]),
+        *robot_graph_specs(scenario_file, real_time_factor),
         NodeSpec("us_promp_core", "promp_navigator", name=NAVIGATOR, params_files=["config/navigator.yaml"]),
     ]
 
