@@ -1,8 +1,9 @@
 """``usscan record --scenarios FILE --out DIR``: one demonstration bag per scenario, from the running graph.
 
 Starts the demonstration graph (sim, segmentation, confidence, admittance, clinician, recorder; each
-its own process, `orchestrator`) in a private network namespace (it prints how to join it), then
-for each scenario of the file:
+its own process, `orchestrator`, on the Fast DDS profile `us_demonstrations.transport.FASTDDS_PROFILE`
+unless the environment names one: shared memory sized so that a stalled recorder loses nothing) in
+a private network namespace (it prints how to join it), then for each scenario of the file:
 
 1. the admittance controller holds (``/admittance/set_mode/hold``), the sim loads the scenario
    (``scenario_index`` parameter + ``/sim/reset``), the controller re-activates (``/admittance/reset``);
@@ -151,6 +152,8 @@ def run(args: argparse.Namespace) -> int:
     Returns:
         0 when every demonstration centred, 1 when some did not, 3 when the graph failed.
     """
+    from us_demonstrations.transport import with_recording_transport
+
     scenarios = _check_args(args)
     out_dir = args.out.resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -160,7 +163,8 @@ def run(args: argparse.Namespace) -> int:
     results: list[DemoResult] = []
     started = time.monotonic()
     try:
-        with registered(args.name) as record, Graph(specs, log_dir) as graph:
+        env = with_recording_transport(os.environ)
+        with registered(args.name) as record, Graph(specs, log_dir, env=env) as graph:
             print(join_hint(record.name), file=sys.stderr)
             from .demonstrator import Demonstrator
 
