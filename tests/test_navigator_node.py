@@ -6,7 +6,10 @@
    runs, the status goes idle -> scanning -> failed (stopped) -> idle, the controller is switched to
    tracking and back to hold, a controller fault fails the scan, a bad message is survived, a
    method change to a model of the other class is refused.
-3. In the full scan graph (sim, perception, admittance, navigator): the navigator killed mid-scan,
+3. Lockstep: the navigator decides on an image only once segmentation and confidence are both done
+   with it, on the pose of the image's time; its target is stamped one latency after the image,
+   and it reports the image done on /sim/frame_done.
+4. In the full scan graph (sim, perception, admittance, navigator): the navigator killed mid-scan,
    the controller's watchdog stops the arm (/probe/pose stops moving within its 0.2 s of sim time)
    and the orchestrator reports the dead node.
 """
@@ -23,11 +26,11 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from rcl_interfaces.srv import SetParametersAtomically  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from std_msgs.msg import Float32MultiArray  # noqa: E402
+from std_msgs.msg import Float32MultiArray, Header  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from us_common.geometry import Pose  # noqa: E402
 from us_common.parameters import parameter_file_mismatches, read_parameter_file  # noqa: E402
-from us_common.ros import qos  # noqa: E402
+from us_common.ros import frame_done, qos  # noqa: E402
 from us_common.ros.conversions import fill_pose, labelled_array  # noqa: E402
 from us_common.ros.testing import TopicProbe, wait_for  # noqa: E402
 from us_sim_bridge.scenario import generate_scenarios, save_scenarios  # noqa: E402
@@ -150,6 +153,65 @@ def test_target_rate_states_mode_switching_fault_and_bad_input(tmp_path):
         graph.check()
 
 
+def _stamp(ns: int):
+    from builtin_interfaces.msg import Time
+
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+@pytest.mark.ros
+def test_lockstep_decides_once_per_complete_image_on_the_pose_of_its_time():
+    """The node's callbacks called in-process (no discovery race): what it publishes, in order."""
+    from us_promp_core.navigator_node import NavigatorNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    node = NavigatorNode(context=context, parameter_overrides=[
+        Parameter("lockstep", value=True), Parameter("lockstep_latency_s", value=0.05),
+        Parameter("set_controller_mode", value=False)])
+    sent: dict[str, list] = {"done": [], "target": [], "status": []}
+    node._done._pub.publish = sent["done"].append
+    node.target_pub.publish = sent["target"].append
+    node.status_pub.publish = lambda m: sent["status"].append({kv.key: kv.value for kv in m.values})
+    try:
+        def pose(ns: int, x: float) -> None:
+            msg = PoseStamped()
+            msg.header.frame_id, msg.header.stamp = "world", _stamp(ns)
+            fill_pose(msg.pose, Pose(START.position + np.array([x, 0.0, 0.0]), START.rotation))
+            node._on_pose(msg)
+
+        def image(ns: int, confidence_done: bool = True) -> None:
+            node._on_features(labelled_array(FEATURE_LABELS, [2e-4, 0.004, 0.02, 1.0]))
+            node._on_frame_done(Header(stamp=_stamp(ns), frame_id="segmentation"))
+            node._on_confidence(labelled_array(MOMENT_LABELS, [1.0, 0.1, 0.6]))
+            if confidence_done:
+                node._on_frame_done(Header(stamp=_stamp(ns), frame_id="confidence"))
+
+        image_ns = 1_000_000_000
+        for k in range(3):  # poses up to the image's time (x + 1 mm) and one after it (x + 2 mm)
+            pose(image_ns - 4_000_000 + k * 4_000_000, 0.001 * k)
+        image(image_ns)
+        assert [(m.stamp.sec, m.stamp.nanosec, m.frame_id) for m in sent["done"]] == [(1, 0, "navigator")]
+        assert float(sent["status"][-1]["time_s"]) == pytest.approx(1.0)
+
+        response = node._on_start(Trigger.Request(), Trigger.Response())
+        assert response.success and sent["status"][-1]["state"] == "scanning"
+        # the scan starts from the pose of the image's time, not the newest one
+        assert sent["target"][-1].pose.position.x == pytest.approx(START.position[0] + 0.001, abs=1e-6)
+        image_ns += 33_333_333
+        image(image_ns, confidence_done=False)  # incomplete: no decision yet
+        assert len(sent["done"]) == 1
+        node._on_frame_done(Header(stamp=_stamp(image_ns), frame_id="confidence"))
+        assert len(sent["done"]) == 2
+        target = sent["target"][-1]  # takes effect one latency after its image
+        assert target.header.stamp.sec * 1_000_000_000 + target.header.stamp.nanosec == image_ns + 50_000_000
+        node._on_frame_done(Header(stamp=_stamp(image_ns), frame_id="segmentation"))  # a repeat: nothing new
+        assert len(sent["done"]) == 2
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+
+
 @pytest.mark.ros
 @pytest.mark.slow
 def test_killing_the_navigator_mid_scan_stops_the_arm_and_is_reported(tmp_path):
@@ -158,7 +220,7 @@ def test_killing_the_navigator_mid_scan_stops_the_arm_and_is_reported(tmp_path):
             ScanSession(graph.check) as session:
         session.wait_ready()
         session.prepare(0, "servo", "")
-        assert session.client.trigger("/scan/start", 30.0)[0]
+        assert session.start()[0]
         session.client.wait(lambda: session.controller.get("mode") == "tracking", "tracking", 60.0)
         started = session.sim_s
         session.client.wait(lambda: session.sim_s > started + 1.0, "1 s of scanning", 120.0)

@@ -38,7 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path, help="folder for results.json, the report and the plots")
     parser.add_argument("--count", type=int, default=0, help="only the first N placements (default: all)")
     parser.add_argument("--real-time-factor", type=float, default=REAL_TIME_FACTOR,
-                        help=f"the sim's pace, a multiple of real time (default {REAL_TIME_FACTOR})")
+                        help=f"the cap of the sim's pace, a multiple of real time (default {REAL_TIME_FACTOR}; 0: "
+                             "none; the lockstep makes the outcome independent of it)")
     parser.add_argument("--no-plots", action="store_true", help="no per-trial figures (the summary is still drawn)")
     parser.add_argument("--log-dir", type=Path, default=None, help="per-node logs (default DIR/logs)")
     parser.add_argument("--name", default="evaluate", help="name to join the graph by (default 'evaluate')")
@@ -167,8 +168,8 @@ def run(args: argparse.Namespace) -> int:
     scenarios = scenario_list(args.scenarios)
     if args.count < 0 or args.count > len(scenarios):
         raise ValueError(f"--count {args.count}: {args.scenarios} holds {len(scenarios)} scenarios")
-    if not args.real_time_factor > 0:
-        raise ValueError("--real-time-factor must be > 0")
+    if not args.real_time_factor >= 0:
+        raise ValueError("--real-time-factor must be >= 0 (0: no cap)")
     scenarios = scenarios[:args.count or len(scenarios)]
     methods = METHOD_SETS[args.method]
     models = {m: model_path(args.models, m) for m in methods}

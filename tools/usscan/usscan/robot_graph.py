@@ -9,21 +9,30 @@ from pathlib import Path
 from .orchestrator import NodeSpec
 
 
-def robot_graph_specs(scenario_file: Path, real_time_factor: float) -> list[NodeSpec]:
+def robot_graph_specs(scenario_file: Path, real_time_factor: float,
+                      frame_consumers: tuple[str, ...] | None = None) -> list[NodeSpec]:
     """sim_node (on the scenario file's first placement), segmentation, confidence and admittance.
 
     Args:
         scenario_file: the scenario file the sim loads.
-        real_time_factor: the sim's pace, a multiple of real time.
+        real_time_factor: the sim's pace, a multiple of real time (with the lockstep: its cap).
+        frame_consumers: None: the sim runs on at its pace; else the sim's lockstep
+            (`us_sim_bridge.lockstep`) with these nodes' /sim/frame_done after each image, the
+            controller's command after each state sample, and perception reporting each frame done.
 
     Returns:
         The node specs, in start order.
     """
+    lockstep = frame_consumers is not None
+    sim = {"scenario_file": str(scenario_file), "scenario_index": 0, "real_time_factor": real_time_factor}
+    if lockstep:
+        sim |= {"lockstep.enabled": True, "lockstep.frame_consumers": ",".join(frame_consumers)}
     return [
-        NodeSpec("us_sim_bridge", "sim_node", params_files=["config/sim.yaml"],
-                 parameters={"scenario_file": str(scenario_file), "scenario_index": 0,
-                             "real_time_factor": real_time_factor}),
-        NodeSpec("us_perception", "segmentation_node", params_files=["config/segmentation.yaml"]),
-        NodeSpec("us_perception", "confidence_node", params_files=["config/confidence.yaml"]),
-        NodeSpec("us_admittance", "admittance_node", params_files=["config/admittance.yaml"]),
+        NodeSpec("us_sim_bridge", "sim_node", params_files=["config/sim.yaml"], parameters=sim),
+        NodeSpec("us_perception", "segmentation_node", params_files=["config/segmentation.yaml"],
+                 parameters={"lockstep": lockstep}),
+        NodeSpec("us_perception", "confidence_node", params_files=["config/confidence.yaml"],
+                 parameters={"lockstep": lockstep}),
+        NodeSpec("us_admittance", "admittance_node", params_files=["config/admittance.yaml"],
+                 parameters={"lockstep": lockstep}),
     ]

@@ -30,8 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="folder with iprompt.npz / interval.npz (usscan train --out MODELDIR)")
     parser.add_argument("--method", required=True, choices=METHODS, help="navigation method")
     parser.add_argument("--real-time-factor", type=float, default=REAL_TIME_FACTOR,
-                        help=f"the sim's pace, a multiple of real time (default {REAL_TIME_FACTOR}: the margin that "
-                             "keeps the outcome independent of the machine's speed)")
+                        help=f"the cap of the sim's pace, a multiple of real time (default {REAL_TIME_FACTOR}; 0: "
+                             "none). The graph runs in the sim's lockstep: the outcome does not depend on it")
     parser.add_argument("--out", type=Path, default=None, help="write the trial (JSON, with its time series)")
     parser.add_argument("--log-dir", type=Path, default=None, help="per-node logs (default .cache/scan/logs)")
     parser.add_argument("--name", default="scan", help="name to join the graph by (default 'scan')")
@@ -84,8 +84,8 @@ def run(args: argparse.Namespace) -> int:
     scenarios = scenario_list(args.scenario)
     if not 0 <= args.index < len(scenarios):
         raise ValueError(f"--index {args.index}: {args.scenario} holds {len(scenarios)} scenarios")
-    if not args.real_time_factor > 0:
-        raise ValueError("--real-time-factor must be > 0")
+    if not args.real_time_factor >= 0:
+        raise ValueError("--real-time-factor must be >= 0 (0: no cap)")
     model = model_path(args.models, args.method)
     log_dir = args.log_dir or Path(".cache/scan/logs")
     scenario = scenarios[args.index]

@@ -7,6 +7,7 @@
     use_sim_time: true
     mode: hold                        # hand_guiding | tracking | hold (dynamic; or ~/set_mode/<mode>)
     control_rate_hz: 250.0            # fixed rate on the ROS (sim) clock; the sim steps at 500 Hz
+    lockstep: false                   # true: one cycle per /joint_states + /ft/wrench pair (sim lockstep)
     status_rate_hz: 10.0
     robot:
       urdf_path: ""                   # "": us_common.robot_description.panda_probe_urdf_path()

@@ -32,7 +32,7 @@ pytestmark = pytest.mark.ros
 
 # a valid, non-default value for every parameter (the test fails if a parameter is missing here)
 NON_DEFAULT = {
-    "mode": "tracking", "control_rate_hz": 200.0, "status_rate_hz": 5.0, "robot.urdf_path": "",
+    "mode": "tracking", "control_rate_hz": 200.0, "lockstep": True, "status_rate_hz": 5.0, "robot.urdf_path": "",
     "admittance.selected_axes": [True, True, True, True, True, False],
     "admittance.mass": [1.5, 1.6, 0.4, 0.04, 0.045, 0.03],
     "admittance.damping_ratio": [0.9, 0.95, 1.1, 1.2, 1.3, 0.8],
@@ -91,7 +91,7 @@ def test_every_declared_parameter_reaches_the_controller(context):
         assert c.ik.damping == 0.03 and c.ik.margin == 0.12 and c.ik.posture_gain == 0.3
         np.testing.assert_allclose(c.ik.velocity_limits, c.kinematics.velocity_limits * 0.4)
         assert c.force_setpoint.rate == 3.0
-        assert node.timer.timer_period_ns == int(round(1e9 / 200.0))
+        assert node.timer is None  # lockstep: one cycle per state sample, no timer
         assert node._status_every == 40
     finally:
         node.destroy_node()
@@ -292,3 +292,66 @@ def test_node_rejects_bad_targets_and_tracks_good_ones(rig):
         rig.publish_target(goal, pose.rotation)
         rig.tick()
     assert np.linalg.norm(rig.plant.pose.position[:2] - goal[:2]) < 1e-3
+
+
+def test_lockstep_one_command_per_state_sample_and_targets_at_their_stamp(context, make_plant):
+    """lockstep: a cycle per /joint_states + /ft/wrench pair of one stamp, none for a lone joint state;
+    a target stamped ahead of the state is handed to the controller once the state reaches its stamp."""
+    from builtin_interfaces.msg import Time
+
+    node = AdmittanceNode(context=context, parameter_overrides=overrides({"lockstep": True, "mode": "hold"}))
+    plant = make_plant(AdmittanceParams(mode="hold"), surface_offset_m=0.001)
+    rig = Rig(context, node, plant)
+    taken: list[float] = []
+    set_target = node.controller.set_target
+    node.controller.set_target = lambda *a: (taken.append(a[-1]), set_target(*a))[1]
+    try:
+        deadline = time.monotonic() + 10.0
+        while (rig.wrench_pub.get_subscription_count() == 0 or rig.joint_pub.get_subscription_count() == 0
+               or rig.helper.count_publishers("/velocity_controller/commands") == 0) and time.monotonic() < deadline:
+            rig.executor.spin_once(timeout_sec=0.05)
+
+        def stamp(ns: int) -> Time:
+            return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+        def state(ns: int, wrench: bool = True) -> None:
+            msg = JointState(name=list(plant.kin.joint_names), position=plant.q.tolist())
+            msg.header.stamp = stamp(ns)
+            rig.joint_pub.publish(msg)
+            if wrench:
+                w = WrenchStamped()
+                w.header.frame_id, w.header.stamp = "probe", stamp(ns)
+                (w.wrench.force.x, w.wrench.force.y, w.wrench.force.z,
+                 w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z) = (float(v) for v in plant.wrench())
+                rig.wrench_pub.publish(w)
+
+        def spin(seconds: float = 0.3) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                rig.executor.spin_once(timeout_sec=0.01)
+
+        step_ns = 4_000_000
+        for k in range(1, 11):
+            state(k * step_ns)
+            spin(0.05)
+        spin()
+        assert len(rig.commands) == 10  # one per state sample, no timer
+        state(11 * step_ns, wrench=False)  # its wrench never comes: no cycle
+        spin()
+        assert len(rig.commands) == 10
+        target = PoseStamped()
+        target.header.frame_id, target.header.stamp = "world", stamp(14 * step_ns)  # ahead of the state
+        p = plant.pose.position
+        target.pose.position.x, target.pose.position.y, target.pose.position.z = (float(v) for v in p)
+        target.pose.orientation.w = 1.0
+        rig.target_pub.publish(target)
+        spin()
+        assert taken == []  # held back until its stamp
+        for k in range(12, 16):
+            state(k * step_ns)
+            spin(0.05)
+        spin()
+        assert len(rig.commands) == 14
+        assert taken == [pytest.approx(14 * step_ns * 1e-9)]  # taken at the state of its stamp, on that clock
+    finally:
+        rig.close()

@@ -4,7 +4,9 @@ Subscribes ``/joint_states`` (sensor_msgs/JointState), ``/ft/wrench`` (geometry_
 frame ``probe``, sensor-data QoS), ``/scan/target_pose`` (geometry_msgs/PoseStamped, ``world``).
 Publishes ``/velocity_controller/commands`` (std_msgs/Float64MultiArray, 7 joint velocities,
 panda_joint1..7) every ``1 / control_rate_hz`` s of the ROS clock (sim time with
-``use_sim_time: true``), and ``/scan/status`` (diagnostic_msgs/DiagnosticStatus) at
+``use_sim_time: true``) -- or, with ``lockstep: true``, once per /joint_states sample at its stamp,
+when the /ft/wrench of the same stamp is in (the sim's lockstep waits for that command; a target
+stamped ahead of the state then takes effect at its stamp, the navigator's fixed latency) -- and ``/scan/status`` (diagnostic_msgs/DiagnosticStatus) at
 ``status_rate_hz`` and at once on any change of mode, state or fault.
 
 Services: ``~/reset`` (std_srvs/Trigger: clear a latched fault, re-tare, hold the current pose);
@@ -20,6 +22,7 @@ ignored; the node never dies of an input.
 from __future__ import annotations
 
 import sys
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -59,19 +62,26 @@ class AdmittanceNode(Node):
         self._last_key: tuple | None = None
         self._cycles = 0
         self._status_every = max(1, round(self.params.control_rate_hz / self.params.status_rate_hz))
+        self._state_ns = -1  # lockstep: stamps (ns) of the newest joint state and wrench, and of the last cycle
+        self._wrench_ns = -1
+        self._cycle_ns = -1
+        self._due_targets: deque[tuple[int, PoseStamped]] = deque()  # lockstep: targets stamped ahead
 
         self.command_pub = self.create_publisher(Float64MultiArray, "/velocity_controller/commands", qos.RELIABLE)
         self.status_pub = self.create_publisher(DiagnosticStatus, "/scan/status", qos.RELIABLE)
+        # the target first: the executor serves ready subscriptions in creation order, so a target that
+        # came with a state sample is in before that sample's cycle (the lockstep's determinism)
+        self.create_subscription(PoseStamped, "/scan/target_pose", self._on_target, qos.RELIABLE)
         self.create_subscription(JointState, "/joint_states", self._on_joint_state, qos.RELIABLE)
         self.create_subscription(WrenchStamped, "/ft/wrench", self._on_wrench, qos.SENSOR)
-        self.create_subscription(PoseStamped, "/scan/target_pose", self._on_target, qos.RELIABLE)
         self.create_service(Trigger, "~/reset", self._on_reset)
         for mode in MODES:
             self.create_service(Trigger, f"~/set_mode/{mode}", self._mode_service(mode))
-        self.timer = self.create_timer(self.params.dt, self._on_timer)
+        self.timer = None if self.params.lockstep else self.create_timer(self.params.dt, self._cycle)
+        clock = ("one cycle per state sample (lockstep)" if self.params.lockstep
+                 else f"{'sim' if self.get_parameter('use_sim_time').value else 'wall'} time")
         self.get_logger().info(
-            f"admittance control at {self.params.control_rate_hz:g} Hz "
-            f"({'sim' if self.get_parameter('use_sim_time').value else 'wall'} time), mode {self.params.mode}, "
+            f"admittance control at {self.params.control_rate_hz:g} Hz ({clock}), mode {self.params.mode}, "
             f"F_d {self.params.desired_force_n:g} N, hard limit {self.params.hard_force_limit_n:g} N, model {urdf}")
 
     # ------------------------------------------------------------------ parameters
@@ -99,6 +109,8 @@ class AdmittanceNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _now(self) -> float:
+        if self.params.lockstep and self._state_ns >= 0:
+            return self._state_ns * 1e-9
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _warn_input(self, what: str, why: str) -> None:
@@ -114,19 +126,40 @@ class AdmittanceNode(Node):
             self._warn_input(topic, why)
 
     def _on_joint_state(self, msg: JointState) -> None:
+        if self.params.lockstep:
+            self._state_ns = max(self._state_ns, _stamp_ns(msg.header.stamp))
         self._feed("/joint_states", self.controller.set_joint_state, list(msg.name),
                    np.asarray(msg.position, dtype=float))
+        self._lockstep_cycle()
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         self._feed("/ft/wrench", self.controller.set_wrench, wrench_to_array(msg.wrench), msg.header.frame_id)
+        if self.params.lockstep:
+            self._wrench_ns = max(self._wrench_ns, _stamp_ns(msg.header.stamp))
+            self._lockstep_cycle()
+
+    def _lockstep_cycle(self) -> None:
+        """Lockstep: one cycle once the joint state and the wrench of a new stamp are both in."""
+        if self.params.lockstep and self._state_ns == self._wrench_ns and self._state_ns > self._cycle_ns:
+            self._cycle_ns = self._state_ns
+            while self._due_targets and self._due_targets[0][0] <= self._state_ns:
+                self._take_target(self._due_targets.popleft()[1])
+            self._cycle()
 
     def _on_target(self, msg: PoseStamped) -> None:
+        if self.params.lockstep and _stamp_ns(msg.header.stamp) > self._state_ns >= 0:
+            self._due_targets.append((_stamp_ns(msg.header.stamp), msg))
+            return
+        self._take_target(msg)
+
+    def _take_target(self, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation
         self._feed("/scan/target_pose", self.controller.set_target, np.array([p.x, p.y, p.z]),
                    np.array([q.x, q.y, q.z, q.w]), msg.header.frame_id)
 
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         fault = self.controller.faults.fault.value
+        self._due_targets.clear()
         self.controller.reset()
         response.success = True
         response.message = f"reset (cleared fault: {fault}); re-activating"
@@ -134,7 +167,8 @@ class AdmittanceNode(Node):
         return response
 
     # ------------------------------------------------------------------ output
-    def _on_timer(self) -> None:
+    def _cycle(self) -> None:
+        """One control cycle: step the controller, publish the command and the status."""
         try:
             with quiet_shutdown(self.context):  # a stop mid-cycle is not an error
                 out = self.controller.step(self._now())  # never raises; a fault stops it instead
@@ -169,6 +203,10 @@ class AdmittanceNode(Node):
             if self.context.ok():
                 self.publish_zero()
         super().destroy_node()
+
+
+def _stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def status_message(out: ControlOutput) -> DiagnosticStatus:

@@ -39,6 +39,9 @@ class AdmittanceParams:
                    choices=MODES, dynamic=True)
     control_rate_hz: float = _p(250.0, "control_rate_hz", "Fixed control rate on the ROS (sim) clock.",
                                 "Hz", 50.0, 1000.0)
+    lockstep: bool = _p(False, "lockstep", "Run one control cycle per /joint_states sample, at its stamp, once "
+                        "the /ft/wrench of the same stamp is in (the sim's lockstep; its state rate must be "
+                        "control_rate_hz), instead of a timer on the ROS clock.")
     status_rate_hz: float = _p(10.0, "status_rate_hz", "Rate of /scan/status (also sent at once on a "
                                "state or fault change).", "Hz", 0.5, 100.0)
     urdf_path: str = _p("", "robot.urdf_path", "URDF of the arm + probe; empty: the robot description's "

@@ -10,3 +10,4 @@
     col_spacing_m: 0.00015625      # lateral per column, m (1e-6 .. 0.01)
     probe_frame: probe       # frame_id of /us/seroma
     num_threads: 1           # torch CPU threads for each frame (1 .. 64)
+    lockstep: false          # true: /sim/frame_done after each frame (the sim's lockstep)

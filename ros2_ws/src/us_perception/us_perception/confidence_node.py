@@ -14,14 +14,16 @@ A thin rclpy wrapper around `us_perception.confidence.stream.ConfidenceStream` a
   are solved at once (throughput x N on free cores, latency unchanged); a map older than one
   already published is dropped, so /us/confidence stamps only increase;
 - a bad frame (wrong encoding, step or data size, empty or too small, NaN / inf in a 32FC1 image)
-  is dropped with a throttled error; the node keeps running.
+  is dropped with a throttled error; the node keeps running;
+- with ``lockstep: true``, ``/sim/frame_done`` after each frame's moment (and after a dropped bad
+  frame: `us_common.ros.frame_done`).
 
 Parameters (config/confidence.yaml, `us_perception.confidence.stream.SPECS`): ``alpha``, ``beta``,
 ``gamma`` (Karamalis random walk), ``mode`` (``fast``: state kept between frames; ``exact``:
 stateless reference computation), ``downsample`` (fast mode only; 1 = exact resolution),
 ``solver`` (fast mode: ``auto``, ``grid`` or ``cholmod``, see us_perception.confidence.mapper),
 ``threads`` (fast mode, grid solver: cores one frame's solve uses, 1 or 2), ``workers``
-(read-only: fixed at start-up).
+(read-only: fixed at start-up), ``lockstep`` (read-only).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from std_msgs.msg import Float32MultiArray
 from us_common.ros import qos
 from us_common.ros.conversions import image_from_msg, image_msg, labelled_array, stamp_key
 from us_common.ros.node_main import node_main, quiet_shutdown
+from us_common.ros.frame_done import LOCKSTEP_SPEC, FrameDone
 from us_common.ros.parameters import NodeParameters
 
 from .confidence.stream import SPECS, ConfidenceStream, MapperSettings
@@ -62,11 +65,12 @@ class ConfidenceNode(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        self.parameters = NodeParameters(self, SPECS, validate=_check_settings, apply=self._apply)
+        self.parameters = NodeParameters(self, (*SPECS, LOCKSTEP_SPEC), validate=_check_settings, apply=self._apply)
         settings = MapperSettings.from_values(self.parameters.values)
         self._dropped = 0
         self._conf_pub = self.create_publisher(Image, "/us/confidence", qos.SENSOR)
         self._moment_pub = self.create_publisher(Float32MultiArray, "/us/confidence_moment", qos.RELIABLE)
+        self._done = FrameDone(self, self.parameters.values["lockstep"])
         self.stream = ConfidenceStream(settings, self._publish, self._log_error)
         self.create_subscription(Image, "/us/image", self._on_image, qos.SENSOR_LATEST)
         self.get_logger().info(f"confidence map of /us/image: {settings}")
@@ -82,6 +86,7 @@ class ConfidenceNode(Node):
         except ValueError as exc:
             self._dropped += 1
             self._log_error(f"dropped a bad /us/image frame ({self._dropped} so far): {exc}")
+            self._done.publish(msg.header.stamp)
             return
         self.stream.submit(stamp_key(msg.header), msg.header, image)
 
@@ -91,6 +96,7 @@ class ConfidenceNode(Node):
         with quiet_shutdown(self.context):
             self._conf_pub.publish(image_msg(conf.astype(np.float32), header))
             self._moment_pub.publish(moment)
+            self._done.publish(header.stamp)
 
     def _log_error(self, message: str) -> None:
         self.get_logger().error(message, throttle_duration_sec=ERROR_THROTTLE_S)

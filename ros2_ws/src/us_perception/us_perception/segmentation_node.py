@@ -10,13 +10,16 @@ A thin rclpy wrapper around `us_perception.Segmenter` and `us_perception.mask_fe
   ``/us/seroma`` (geometry_msgs/PointStamped in ``probe_frame``, the image's stamp: x = centroid
   lateral, y = 0, z = centroid depth, metres; reliable, depth 10) only when the seroma is visible,
   so no NaN ever goes on the wire (an empty mask gives ``visible = 0`` on /us/features);
+- with ``lockstep: true``, ``/sim/frame_done`` after each frame (also a dropped one:
+  `us_common.ros.frame_done`);
 - a bad frame (wrong encoding, step or data size, empty image) is dropped with a throttled error;
   the node keeps running.
 
 Parameters (config/segmentation.yaml, `SPECS`): ``model_path`` ('' = the committed weights), ``threshold``,
 ``min_area_px`` (smaller mask components are removed before the mask and features are published),
 ``row_spacing_m`` / ``col_spacing_m`` (pixel size in depth / lateral), ``probe_frame``,
-``num_threads`` (torch CPU threads for each frame, default 1: the fastest setting here, see `us_perception.segmenter`).
+``num_threads`` (torch CPU threads for each frame, default 1: the fastest setting here, see `us_perception.segmenter`),
+``lockstep``.
 """
 from __future__ import annotations
 
@@ -36,6 +39,7 @@ from std_msgs.msg import Float32MultiArray  # noqa: E402
 
 from us_common.parameters import ParameterSpec  # noqa: E402
 from us_common.ros import qos  # noqa: E402
+from us_common.ros.frame_done import LOCKSTEP_SPEC, FrameDone  # noqa: E402
 from us_common.ros.conversions import image_from_msg, image_msg, labelled_array  # noqa: E402
 from us_common.ros.node_main import node_main  # noqa: E402
 from us_common.ros.parameters import NodeParameters  # noqa: E402
@@ -58,6 +62,7 @@ SPECS: tuple[ParameterSpec, ...] = (
                   dynamic=True),
     ParameterSpec("probe_frame", "probe", "frame_id of /us/seroma"),
     ParameterSpec("num_threads", 1, "torch CPU threads for each frame (1 is fastest here, see us_perception.segmenter)", "", 1, 64),
+    LOCKSTEP_SPEC,
 )
 
 
@@ -85,6 +90,7 @@ class SegmentationNode(Node):
         self._mask_pub = self.create_publisher(Image, "/us/mask", qos.SENSOR)
         self._features_pub = self.create_publisher(Float32MultiArray, "/us/features", qos.RELIABLE)
         self._seroma_pub = self.create_publisher(PointStamped, "/us/seroma", qos.RELIABLE)
+        self._done = FrameDone(self, values["lockstep"])
         self.create_subscription(Image, "/us/image", self._on_image, qos.SENSOR_LATEST)
         self.get_logger().info(f"segmenting /us/image with {self._segmenter.weights} "
                                f"({self._segmenter.config.image_size} px grid, {values['num_threads']} threads)")
@@ -96,6 +102,10 @@ class SegmentationNode(Node):
         self._spacing = (values["row_spacing_m"], values["col_spacing_m"])
 
     def _on_image(self, msg: Image) -> None:
+        self._segment(msg)
+        self._done.publish(msg.header.stamp)
+
+    def _segment(self, msg: Image) -> None:
         try:
             image = image_from_msg(msg, ACCEPTED_ENCODINGS)
             mask = remove_small_components(self._segmenter(image), self._min_area)

@@ -13,3 +13,6 @@
     set_controller_mode: true         # tracking_service at the start of a scan, hold_service at its end
     tracking_service: /admittance/set_mode/tracking
     hold_service: /admittance/set_mode/hold
+    lockstep: false                   # true: decide once per image, then /sim/frame_done (the sim's lockstep)
+    lockstep_inputs: "segmentation,confidence"  # nodes whose /sim/frame_done completes an image
+    lockstep_latency_s: 0.03333333333333333  # lockstep: a target takes effect this long after its image (>= image period)

@@ -23,6 +23,14 @@ Services: ``/scan/start``, ``/scan/stop`` (std_srvs/Trigger): start a scan from 
 when a scan ends; ``~/reset`` (std_srvs/Trigger): back to idle, no target. ``method`` and
 ``model_path`` (set them together: ``set_parameters_atomically``) and ``timeout_s`` may change while
 no scan runs (the core is rebuilt).
+Lockstep (``lockstep: true``, the sim's lockstep, `us_common.ros.frame_done`): the node also
+subscribes ``/sim/frame_done`` and decides once per image, when every node of ``lockstep_inputs``
+(segmentation, confidence) is done with it, on the newest features and moment (stamped with the
+image's time) and the probe pose of the image's time (the newest at or before it); the target is
+stamped ``lockstep_latency_s`` after the image (the controller applies it then; the sim does not
+send the next image before this node is done), then ``/sim/frame_done`` for that image.
+Between images it only republishes the target when no image has come for ``STALLED_S`` (a broken
+perception: the core's staleness rules then apply), so the run depends on sim time alone.
 Bad messages (labels that do not match, NaN, a zero quaternion) are logged (throttled) and
 ignored; the node never dies of an input.
 """
@@ -30,7 +38,9 @@ from __future__ import annotations
 
 import math
 import sys
+from collections import deque
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -40,11 +50,11 @@ from nav_msgs.msg import Path
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
-from std_msgs.msg import Float32MultiArray
+from std_msgs.msg import Float32MultiArray, Header
 from std_srvs.srv import Trigger
 
 from us_common.parameters import ParameterError, ParameterSpec
-from us_common.ros import qos
+from us_common.ros import frame_done, qos
 from us_common.ros.conversions import fill_pose, labelled_array, pose_from_msg, set_stamp
 from us_common.ros.node_main import node_main, quiet_shutdown
 from us_common.ros.parameters import NodeParameters
@@ -61,6 +71,7 @@ FEATURE_LABELS = ("area_m2", "centroid_lateral_m", "centroid_depth_m", "visible"
 MOMENT_LABELS = ("moment", "moment_normalised", "mean_confidence")
 REBUILD = ("method", "model_path", "timeout_s")  # parameters whose change rebuilds the core
 NEWEST_RELIABLE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+STALLED_S = 0.1  # lockstep: no image for this long (node clock) -> the timer steps the core again
 
 SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("method", "servo", "navigation method: iprompt or interval (the model file model_path) or "
@@ -77,7 +88,15 @@ SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("tracking_service", "/admittance/set_mode/tracking",
                   "std_srvs/Trigger that makes the controller follow /scan/target_pose"),
     ParameterSpec("hold_service", "/admittance/set_mode/hold", "std_srvs/Trigger that makes the controller hold"),
+    ParameterSpec("lockstep", False, "decide once per image when every lockstep_inputs node is done with it, then "
+                  "publish /sim/frame_done (the sim's lockstep)"),
+    ParameterSpec("lockstep_inputs", "segmentation,confidence", "comma-separated nodes whose /sim/frame_done "
+                  "completes an image (lockstep)"),
+    ParameterSpec("lockstep_latency_s", 1.0 / 30.0, "lockstep: a target takes effect this long after its image "
+                  "(its stamp); at least the sim's image period", "s", 0.0, 1.0),
 )
+POSE_HISTORY = 64  # lockstep: /probe/pose samples kept to find the one of an image's time (0.25 s at 250 Hz)
+POSE_HISTORY_QOS = QoSProfile(depth=POSE_HISTORY, reliability=ReliabilityPolicy.RELIABLE)  # none dropped
 
 
 def labelled_values(msg: Float32MultiArray, names: Sequence[str]) -> list[float]:
@@ -145,6 +164,14 @@ class NavigatorNode(Node):
         self._image_stamp: float | None = None  # the newest /us/mask stamp (s)
         self._image_latency = float("nan")
         self._used_image_stamp = float("nan")
+        self._lockstep = bool(values["lockstep"])
+        self._inputs = tuple(n.strip() for n in values["lockstep_inputs"].split(",") if n.strip())
+        self._inputs_done = {name: -1 for name in self._inputs}  # lockstep: newest done stamp (ns) per input
+        self._frame_ns = -1  # lockstep: the stamp of the last image decided on (ns)
+        self._pending_features: Features | None = None  # lockstep: the newest, stamped at the image's time
+        self._pending_confidence: Confidence | None = None
+        self._poses: deque[ProbeState] = deque(maxlen=POSE_HISTORY)  # lockstep: by stamp
+        self._latency_ns = round(values["lockstep_latency_s"] * 1e9)
 
         self.target_pub = self.create_publisher(PoseStamped, "/scan/target_pose", qos.RELIABLE)
         self.path_pub = self.create_publisher(Path, "/scan/predicted_path", qos.RELIABLE)
@@ -153,8 +180,12 @@ class NavigatorNode(Node):
         self.create_subscription(Image, "/us/mask", self._on_mask, qos.SENSOR)
         self.create_subscription(Float32MultiArray, "/us/features", self._on_features, qos.RELIABLE)
         self.create_subscription(Float32MultiArray, "/us/confidence_moment", self._on_confidence, qos.RELIABLE)
-        self.create_subscription(PoseStamped, "/probe/pose", self._on_pose, NEWEST_RELIABLE)
+        self.create_subscription(PoseStamped, "/probe/pose", self._on_pose,
+                                 POSE_HISTORY_QOS if self._lockstep else NEWEST_RELIABLE)
         self.create_subscription(DiagnosticStatus, "/scan/status", self._on_status, qos.RELIABLE)
+        self._done = frame_done.FrameDone(self, self._lockstep)
+        if self._lockstep:
+            self.create_subscription(Header, frame_done.TOPIC, self._on_frame_done, frame_done.QOS)
         self.create_service(Trigger, "/scan/start", self._on_start)
         self.create_service(Trigger, "/scan/stop", self._on_stop)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -190,6 +221,8 @@ class NavigatorNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _now(self) -> float:
+        if self._lockstep and self._frame_ns >= 0:
+            return self._frame_ns * 1e-9
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _error(self, text: str) -> None:
@@ -204,6 +237,9 @@ class NavigatorNode(Node):
         except ValueError as exc:
             self._error(f"ignored /us/features: {exc}")
             return
+        if self._lockstep:
+            self._pending_features = Features(math.nan, area, lateral, depth, visible > 0.5)
+            return
         now = self._now()
         self.core.observe_features(Features(now, area, lateral, depth, visible > 0.5))
         self._cycle(now, new_image=True, image_stamp=self._image_stamp)
@@ -214,7 +250,34 @@ class NavigatorNode(Node):
         except ValueError as exc:
             self._error(f"ignored /us/confidence_moment: {exc}")
             return
+        if self._lockstep:
+            self._pending_confidence = Confidence(math.nan, normalised, mean)
+            return
         self.core.observe_confidence(Confidence(self._now(), normalised, mean))
+
+    def _on_frame_done(self, msg: Header) -> None:
+        """Lockstep: decide on an image once every input node is done with it, then say so."""
+        if msg.frame_id not in self._inputs_done:
+            return
+        stamp_ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+        self._inputs_done[msg.frame_id] = max(self._inputs_done[msg.frame_id], stamp_ns)
+        complete = min(self._inputs_done.values())
+        if complete <= self._frame_ns:
+            return
+        self._frame_ns = complete
+        now = complete * 1e-9
+        probe = next((p for p in reversed(self._poses) if p.stamp_s <= now + 1e-9), None)
+        if probe is not None:
+            self.core.observe_probe(probe)
+        f, c = self._pending_features, self._pending_confidence
+        self._pending_features = self._pending_confidence = None  # an image without new ones keeps the old stamps
+        if f is not None:
+            self.core.observe_features(replace(f, stamp_s=now))
+        if c is not None:
+            self.core.observe_confidence(replace(c, stamp_s=now))
+        self._cycle(now, new_image=True, image_stamp=now)
+        with quiet_shutdown(self.context):
+            self._done.publish(msg.stamp)
 
     def _on_pose(self, msg: PoseStamped) -> None:
         if msg.header.frame_id not in WORLD_FRAMES:
@@ -224,6 +287,11 @@ class NavigatorNode(Node):
             pose = pose_from_msg(msg.pose)
         except ValueError as exc:
             self._error(f"ignored /probe/pose: {exc}")
+            return
+        if self._lockstep:  # the frame's decision takes the pose of its time
+            self._poses.append(ProbeState(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, pose))
+            if self._frame_ns < 0:
+                self.core.observe_probe(self._poses[-1])
             return
         self.core.observe_probe(ProbeState(self._now(), pose))
 
@@ -261,7 +329,7 @@ class NavigatorNode(Node):
             self._request_mode(self.hold_client, "hold")
         self.core.reset()
         self._last, self._state = None, ScanState.IDLE
-        self._publish_status(self.core.step(self._now()))
+        self._publish_status(self.core.step(self._now()), self._now())
         response.success, response.message = True, "idle"
         return response
 
@@ -284,7 +352,10 @@ class NavigatorNode(Node):
 
     # ------------------------------------------------------------------ the cycle
     def _on_timer(self) -> None:
-        self._cycle(self._now(), new_image=False)
+        clock = self.get_clock().now().nanoseconds * 1e-9
+        if self._lockstep and self._frame_ns >= 0 and clock - self._frame_ns * 1e-9 < STALLED_S:
+            return  # lockstep: the images drive every decision
+        self._cycle(clock if self._lockstep else self._now(), new_image=False)
 
     def _cycle(self, now: float, new_image: bool, image_stamp: float | None = None) -> None:
         """Step the core, publish what it decided, switch the controller to hold when a scan ends.
@@ -298,7 +369,7 @@ class NavigatorNode(Node):
             if out.target is not None:
                 msg = PoseStamped()
                 msg.header.frame_id = "world"
-                set_stamp(msg.header, self.get_clock().now().nanoseconds)
+                set_stamp(msg.header, self._target_stamp_ns())
                 fill_pose(msg.pose, out.target)
                 self.target_pub.publish(msg)
                 if image_stamp is not None and out.state is ScanState.SCANNING:
@@ -307,11 +378,17 @@ class NavigatorNode(Node):
             if new_image and out.state is ScanState.SCANNING:
                 self._publish_path(out)
                 self.alpha_pub.publish(labelled_array(self._alpha_labels[:len(out.alpha)], out.alpha.tolist()))
-            self._publish_status(out)
+            self._publish_status(out, now)
         if self._state is ScanState.SCANNING and out.state.final:
             self.get_logger().info(f"scan ended: {out.state.value} ({out.reason.value}) {out.detail}")
             self._request_mode(self.hold_client, "hold")
         self._state = out.state
+
+    def _target_stamp_ns(self) -> int:
+        """When a target published now takes effect: lockstep, its image + the latency; else now."""
+        if self._lockstep and self._frame_ns >= 0:
+            return self._frame_ns + self._latency_ns
+        return self.get_clock().now().nanoseconds
 
     def _publish_path(self, out: NavigatorOutput) -> None:
         path = Path()
@@ -326,10 +403,11 @@ class NavigatorNode(Node):
             path.poses.append(pose)
         self.path_pub.publish(path)
 
-    def _publish_status(self, out: NavigatorOutput) -> None:
+    def _publish_status(self, out: NavigatorOutput, now: float) -> None:
+        """/scan/status for a decision made at ``now`` (s, node clock; with the lockstep the image's stamp)."""
         level = DiagnosticStatus.WARN if out.state is ScanState.FAILED else DiagnosticStatus.OK
         values = out.status_values() + [("method", self.method), ("image_latency_s", f"{self._image_latency:.6g}"),
-                                        ("image_stamp_s", f"{self._used_image_stamp:.9f}")]
+                                        ("image_stamp_s", f"{self._used_image_stamp:.9f}"), ("time_s", f"{now:.9f}")]
         self.status_pub.publish(DiagnosticStatus(level=level, name=self.get_name(), message=out.state.value,
                                                  hardware_id="navigator",
                                                  values=[KeyValue(key=k, value=v) for k, v in values]))

@@ -8,6 +8,11 @@
     state_rate_hz: 250.0              # /clock, /joint_states, /ft/wrench, /probe/pose (sim time)
     image_rate_hz: 30.0               # /us/image + /sim/ground_truth/* (sim time); 0 = no images
     real_time_factor: 1.0             # dynamic; 0 = as fast as possible
+    lockstep:                         # us_sim_bridge.lockstep (off: the sim runs on at real_time_factor)
+      enabled: false
+      frame_consumers: "navigator"    # comma-separated names whose /sim/frame_done each image waits for
+      timeout_s: 1.0                  # wall s before a silent participant is no longer waited for
+    pause_at_s: -1.0                  # dynamic; hold still at this time since the last reset (-1 = never)
     command_timeout_s: 0.1            # stale /velocity_controller/commands -> zero joint velocity
     hand_wrench_timeout_s: 0.1        # stale /sim/hand_wrench -> the hand lets go
     scenario_file: ""                 # dynamic, read at start and on ~/reset; "" = draw with seed

@@ -181,3 +181,23 @@ def test_run_publishes_every_step_until_stopped():
     r.reset(SCENARIO)
     r.run(lambda: len(outputs) >= 7, outputs.append)
     assert len(outputs) == 7 == world.step_count
+
+
+def test_run_holds_still_at_the_pause_time_and_goes_on_when_it_moves():
+    world, clock = FakeWorld(), FakeClock()
+    r = SimRunner(world, RunnerConfig(real_time_factor=0.0), clock=clock, sleep=clock.sleep)
+    r.reset(SCENARIO)
+    r.set_pause_at(0.010)  # 5 steps
+    outputs = []
+    r.run(lambda: len(clock.sleeps) >= 3, outputs.append)
+    assert world.step_count == 5 and len(outputs) == 5 and r.paused
+    assert r.scenario_time_s() == pytest.approx(0.010)
+    r.set_pause_at(0.004)  # already passed: still paused
+    assert r.paused
+    r.set_pause_at(-1.0)  # never: it goes on
+    assert not r.paused
+    r.run(lambda: len(outputs) >= 8, outputs.append)
+    assert world.step_count == 8
+    r.set_pause_at(0.0)
+    r.reset(SCENARIO)  # a reset with pause_at 0 holds at the placement's t = 0
+    assert r.paused and world.step_count == 0

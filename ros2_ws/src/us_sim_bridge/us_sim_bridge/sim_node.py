@@ -2,7 +2,11 @@
 
 A thread of the node runs `SimRunner.run` (the physics at ``physics_rate_hz`` of sim time, paced
 to ``real_time_factor`` x real time, 0: as fast as possible) and publishes what each step makes
-due; the executor serves the subscriptions, the service and the parameters. Sim time restarts
+due; the executor serves the subscriptions, the service and the parameters. With
+``lockstep.enabled`` the thread also waits for the graph's answers (`us_sim_bridge.lockstep`: the
+controller's command after each state sample, each frame consumer's /sim/frame_done of an image
+before the next image), so the run does not depend on the machine's speed; ``pause_at_s`` holds the sim still at a given time
+after a reset (a scan client starts a scan from a state that does not depend on its own speed). Sim time restarts
 from the scenario's t = 0 at each reset but /clock keeps increasing across resets.
 
 Publishes (frames and QoS as in ARCHITECTURE.md):
@@ -15,7 +19,8 @@ Publishes (frames and QoS as in ARCHITECTURE.md):
   (geometry_msgs/PointStamped, ``probe``, stamp of the image) -- every ``1 / image_rate_hz`` s;
   /us/image_info (std_msgs/Float32MultiArray [row_spacing_m, col_spacing_m], latched) and
   /sim/scenario (std_msgs/String, the scenario's JSON object, latched, re-sent at each reset).
-Subscribes: /velocity_controller/commands (std_msgs/Float64MultiArray, 7 joint velocities, rad/s;
+Subscribes: /sim/frame_done (std_msgs/Header, `us_common.ros.frame_done`; with the lockstep on),
+  /velocity_controller/commands (std_msgs/Float64MultiArray, 7 joint velocities, rad/s;
   none for ``command_timeout_s`` of sim time -> zero), /sim/hand_wrench (geometry_msgs/WrenchStamped,
   frame ``world``: force at and torque about the probe origin; held until ``hand_wrench_timeout_s``).
 Service: ~/reset (std_srvs/Trigger): loads the scenario the parameters select (scenario_file +
@@ -33,15 +38,16 @@ from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, JointState
-from std_msgs.msg import Float32MultiArray, Float64MultiArray, String
+from std_msgs.msg import Float32MultiArray, Float64MultiArray, Header, String
 from std_srvs.srv import Trigger
 
-from us_common.ros import qos
+from us_common.ros import frame_done, qos
 from us_common.ros.conversions import fill_image, fill_pose, fill_wrench, labelled_array, set_stamp, \
     wrench_to_array
 from us_common.ros.node_main import node_main, quiet_shutdown
 from us_common.ros.parameters import NodeParameters
 
+from .lockstep import Lockstep
 from .sim_params import SPECS, SimNodeParams, scenario_from_params
 from .sim_runner import SimRunner, StateSample, StepOutput
 from .world import SimWorld
@@ -61,6 +67,9 @@ class SimNode(Node):
         self.params = SimNodeParams.from_values(self.parameters.values)  # start-up values
         self.world = SimWorld(self.params.sim_config())
         self.runner = SimRunner(self.world, self.params.runner_config())
+        self.runner.set_pause_at(self.params["pause_at_s"])
+        self.lockstep = (Lockstep(self.params.frame_consumers, self.params["lockstep.timeout_s"])
+                         if self.params["lockstep.enabled"] else None)
 
         self.clock_pub = self.create_publisher(Clock, "/clock", qos.CLOCK)
         self.joint_pub = self.create_publisher(JointState, "/joint_states", qos.RELIABLE)
@@ -73,6 +82,8 @@ class SimNode(Node):
         self.scenario_pub = self.create_publisher(String, "/sim/scenario", qos.LATCHED)
         self.create_subscription(Float64MultiArray, "/velocity_controller/commands", self._on_command, qos.RELIABLE)
         self.create_subscription(WrenchStamped, "/sim/hand_wrench", self._on_hand_wrench, qos.RELIABLE)
+        if self.lockstep is not None:
+            self.create_subscription(Header, frame_done.TOPIC, self._on_frame_done, frame_done.QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self._make_messages()
         plane = self.world.config.plane
@@ -83,7 +94,10 @@ class SimNode(Node):
             f"physics {self.params['physics_rate_hz']:g} Hz, "
             f"state {self.params['physics_rate_hz'] / self.params.steps_per_state:g} Hz, "
             f"images {self.params['image_rate_hz']:g} Hz, real-time factor {self.params['real_time_factor']:g} "
-            f"(0 = as fast as possible)")
+            f"(0 = as fast as possible)" + (
+                f", lockstep with the controller and {list(self.lockstep.frame_consumers)}"
+                if self.lockstep is not None else ""))
+        self._last_image_ns = -1  # lockstep: the stamp of the last image published
         self._stop = threading.Event()
         self._loop = threading.Thread(target=self._run, name="sim_loop", daemon=True)
         self._loop.start()
@@ -134,12 +148,38 @@ class SimNode(Node):
                 s.point.x, s.point.y, s.point.z = (float(v) for v in frame.seroma_center_probe)
                 self.seroma_pub.publish(s)
 
+    def _stopped(self) -> bool:
+        return self._stop.is_set() or not self.context.ok()
+
+    def _publish_and_wait(self, out: StepOutput) -> None:
+        """Publish a step's output; with the lockstep on, wait until the graph has answered it."""
+        lockstep = self.lockstep
+        if lockstep is None:
+            self._publish(out)
+            return
+        if out.image is not None:  # the consumers finish an image before the next one goes out
+            self._log_lockstep(lockstep.wait_frame(self._last_image_ns, self._stopped))
+            self._last_image_ns = out.image_ns
+        commands = lockstep.commands
+        self._publish(out)
+        if out.state is not None:
+            self._log_lockstep(lockstep.wait_command(commands, self._stopped))
+
+    def _log_lockstep(self, line: str | None) -> None:
+        if line:
+            self.get_logger().warning(line)
+
     def _run(self) -> None:
-        self.runner.run(lambda: self._stop.is_set() or not self.context.ok(), self._publish)
+        self.runner.run(self._stopped, self._publish_and_wait)
 
     # ------------------------------------------------------------------ inputs
+    def _on_frame_done(self, msg: Header) -> None:
+        self.lockstep.frame_done(msg.frame_id, msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec)
+
     def _on_command(self, msg: Float64MultiArray) -> None:
         why = self.runner.set_command(msg.data)
+        if self.lockstep is not None:
+            self.lockstep.command_received()  # after the command is in: the next step uses it
         if why:
             self.get_logger().error(f"refused velocity command: {why}", throttle_duration_sec=THROTTLE_S)
 
@@ -153,6 +193,8 @@ class SimNode(Node):
     def _apply(self, changes: dict[str, Any]) -> None:
         if "real_time_factor" in changes:
             self.runner.set_real_time_factor(changes["real_time_factor"])
+        if "pause_at_s" in changes:
+            self.runner.set_pause_at(changes["pause_at_s"])
 
     def _reset_world(self) -> tuple[bool, str]:
         """Load the scenario the parameters select; on failure the world stays as it was."""

@@ -26,6 +26,15 @@ SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("image_rate_hz", 30.0, "rate of /us/image and the ground truth (sim time)", "Hz", 0.0, 200.0),
     ParameterSpec("real_time_factor", 1.0, "pace the loop at this multiple of real time; 0 = as fast as possible",
                   "", 0.0, 1000.0, dynamic=True),
+    ParameterSpec("lockstep.enabled", False, "wait after each state sample for the controller's command and after "
+                  "each image for every frame consumer's /sim/frame_done (us_sim_bridge.lockstep); "
+                  "real_time_factor then caps the pace"),
+    ParameterSpec("lockstep.frame_consumers", "navigator", "comma-separated names whose /sim/frame_done each image "
+                  "waits for ('' = none)"),
+    ParameterSpec("lockstep.timeout_s", 1.0, "wall time a lockstep participant may take before the sim stops "
+                  "waiting for it (until it answers again)", "s", 0.01, 60.0),
+    ParameterSpec("pause_at_s", -1.0, "hold still once the time since the last reset reaches this; "
+                  "-1 = never (a later value lets it go on)", "s", -1.0, 1.0e6, dynamic=True),
     ParameterSpec("command_timeout_s", 0.1, "no valid velocity command for this long (sim time): zero velocity",
                   "s", 0.001, 10.0),
     ParameterSpec("hand_wrench_timeout_s", 0.1, "no hand wrench message for this long (sim time): the hand lets go",
@@ -67,6 +76,11 @@ class SimNodeParams:
 
     def __getitem__(self, name: str) -> Any:
         return self.values[name]
+
+    @property
+    def frame_consumers(self) -> tuple[str, ...]:
+        """The lockstep's frame consumers (names, in order)."""
+        return tuple(name.strip() for name in self["lockstep.frame_consumers"].split(",") if name.strip())
 
     @property
     def steps_per_state(self) -> int:

@@ -5,7 +5,7 @@ it is older than ``command_timeout_s`` of sim time), releases the hand wrench on
 than ``hand_wrench_timeout_s``, advances the physics one step and returns what is due for
 publishing (the state every ``steps_per_state`` steps, an image every ``image_period_ns``).
 `run` repeats that, paced to ``real_time_factor`` x wall time (0: as fast as possible), until told
-to stop. The sim clock (`now_ns`) restarts with the world at each `reset` but never goes back: it
+to stop; it holds still while paused (`set_pause_at`: at a given scenario time). The sim clock (`now_ns`) restarts with the world at each `reset` but never goes back: it
 continues one physics step after the end of the previous scenario. The sim node only converts
 messages and calls this; the inputs may come from other threads (one lock guards the world).
 """
@@ -100,6 +100,7 @@ class SimRunner:
         self._next_image_ns = 0
         self._rtf = config.real_time_factor
         self._pace_anchor: tuple[float, int] | None = None
+        self._pause_at_steps = -1  # world steps at which stepping pauses (< 0: never)
 
     @property
     def loaded(self) -> bool:
@@ -109,6 +110,24 @@ class SimRunner:
     def now_ns(self) -> int:
         """The sim clock (ns): what /clock publishes."""
         return self._offset_ns + round(self.world.step_count * self._step_ns)
+
+    def scenario_time_s(self) -> float:
+        """Sim time since the last reset (s)."""
+        return self.world.step_count * self._step_ns * 1e-9
+
+    @property
+    def paused(self) -> bool:
+        """True while stepping holds at the pause time (`set_pause_at`)."""
+        return self._loaded and 0 <= self._pause_at_steps <= self.world.step_count
+
+    def set_pause_at(self, scenario_time_s: float) -> None:
+        """Hold still once the scenario time (since the last reset) reaches ``scenario_time_s``; < 0: never.
+
+        A pause time already passed pauses at once; a later one (or < 0) lets the stepping go on.
+        """
+        with self._lock:
+            self._pause_at_steps = -1 if scenario_time_s < 0 else round(scenario_time_s * 1e9 / self._step_ns)
+            self._pace_anchor = None
 
     # ------------------------------------------------------------------ inputs
     def set_command(self, joint_velocities) -> str | None:
@@ -221,8 +240,9 @@ class SimRunner:
             publish: called with each step's output.
         """
         while not stopped():
-            if not self._loaded:
-                self._sleep(0.01)
+            if not self._loaded or self.paused:
+                self._sleep(0.005)
+                self._pace_anchor = None
                 continue
             publish(self.step())
             self.pace()

@@ -2,8 +2,10 @@
 
 sim + segmentation + confidence + admittance + navigator, each its own process (`orchestrator`),
 started once; the method and the model file are parameters of the navigator that change between
-trials (`session.ScanSession`). The sim runs at ``real_time_factor`` x real time (the margin that
-makes the outcome independent of the machine's speed: docs/navigation.md, "Running a scan").
+trials (`session.ScanSession`). The graph runs in the sim's lockstep (`us_sim_bridge.lockstep`): the
+sim waits after each state sample for the controller's command and after each image for the
+navigator's /sim/frame_done, so the outcome does not depend on the machine's speed;
+``real_time_factor`` only caps the pace (docs/navigation.md, "Running a scan").
 """
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ METHODS = ("iprompt", "interval", "servo")
 METHOD_SETS = {"iprompt": ("iprompt",), "interval": ("interval",), "servo": ("servo",),
                "both": ("iprompt", "interval"), "all": ("iprompt", "interval", "servo")}
 MODEL_FILES = {"iprompt": "iprompt.npz", "interval": "interval.npz"}  # as usscan train writes them
-REAL_TIME_FACTOR = 0.5
+REAL_TIME_FACTOR = 3.0  # the lockstep's cap; this machine's graph answers at about 1 x real time
 NAVIGATOR = "navigator"
 
 
@@ -56,14 +58,15 @@ def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR)
 
     Args:
         scenario_file: the scenario file the sim loads.
-        real_time_factor: the sim's pace, a multiple of real time.
+        real_time_factor: the cap of the sim's pace, a multiple of real time.
 
     Returns:
         The node specs.
     """
     return [
-        *robot_graph_specs(scenario_file, real_time_factor),
-        NodeSpec("us_promp_core", "promp_navigator", name=NAVIGATOR, params_files=["config/navigator.yaml"]),
+        *robot_graph_specs(scenario_file, real_time_factor, frame_consumers=(NAVIGATOR,)),
+        NodeSpec("us_promp_core", "promp_navigator", name=NAVIGATOR, params_files=["config/navigator.yaml"],
+                 parameters={"lockstep": True}),
     ]
 
 
@@ -92,8 +95,8 @@ def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: 
     from .session import ScanSession
 
     specs = graph_specs(scenario_file.resolve(), real_time_factor)
-    print(f"starting {len(specs)} nodes: {', '.join(s.label for s in specs)} (sim at {real_time_factor:g} x real "
-          f"time; logs in {log_dir})", file=sys.stderr)
+    print(f"starting {len(specs)} nodes: {', '.join(s.label for s in specs)} (lockstep, at most "
+          f"{real_time_factor:g} x real time; logs in {log_dir})", file=sys.stderr)
     with registered(name) as record, Graph(specs, log_dir) as graph:
         print(join_hint(record.name), file=sys.stderr)
         with ScanSession(graph.check, wall_timeout_s) as session:

@@ -70,7 +70,8 @@ class ScanRecord:
         features_t, features: /us/features during the scan ([area, lateral, depth, visible]).
         alpha_t, alpha: the mean of /scan/alpha during the scan.
         latencies_s: the navigator's image-to-target latencies (one per image).
-        wall_s: wall-clock seconds of the scan.
+        wall_s: wall-clock seconds of the trial (reset, settling and scan).
+        settled_force_n: the controller's contact force when the scan started.
     """
 
     start_s: float = 0.0
@@ -95,6 +96,7 @@ class ScanRecord:
     alpha: list[float] = field(default_factory=list)
     latencies_s: list[float] = field(default_factory=list)
     wall_s: float = 0.0
+    settled_force_n: float = math.nan
 
 
 @dataclass
@@ -121,6 +123,7 @@ class ScanOutcome:
     wall_s: float
     real_time_factor: float
     scenario_index: int = -1
+    settled_force_n: float = math.nan
     series: dict[str, list] = field(default_factory=dict, repr=False)
 
     def summary(self) -> dict:
@@ -173,4 +176,4 @@ def judge(scenario: str, method: str, record: ScanRecord, scenario_index: int = 
                        float(record.force_setpoint_n), lateral * 1e3, elevation * 1e3, bool(record.visible),
                        path_length_m(positions) * 1e3, limit_hit, float(record.side), float(p50), float(p95),
                        float(record.wall_s), float(duration / record.wall_s) if record.wall_s > 0 else 0.0,
-                       scenario_index, series)
+                       scenario_index, float(record.settled_force_n), series)

@@ -6,15 +6,19 @@ The services and topics it uses are the nodes' own: ``/navigator/reset``, ``/nav
 ``/scan/status`` (navigator and controller), ``/probe/pose``, ``/ft/wrench``, ``/us/features``,
 ``/scan/alpha`` and the ground truth ``/sim/ground_truth/seroma`` + ``/sim/ground_truth/mask``.
 
-One trial (`ScanSession.scan`):
+The graph runs in the sim's lockstep (`graph`), and every step of a trial that could race the
+sim happens while the sim holds still (its ``pause_at_s``), so a trial's course is a function of
+sim time alone. One trial (`ScanSession.scan`):
 
-1. the navigator idles (``~/reset``) with the trial's method and model; the controller holds; the sim
-   loads the placement; the controller re-activates;
-2. it waits until the controller is active in contact with the set force reached (within
-   ``SETTLED_N``) and perception has answered images of the new placement;
-3. ``/scan/start``; the scan runs until the navigator's status is centred or failed, or 60 s of sim
-   time (plus a margin) pass (``/scan/stop``);
-4. the ground truth of the first image at or after the end is taken; `outcome.judge` decides.
+1. the navigator idles (``~/reset``) with the trial's method and model; the controller holds; the
+   sim pauses, loads the placement (paused at its t = 0) and the controller re-activates;
+2. the sim runs ``SETTLE_S`` of sim time (the controller presses to the set force) and pauses;
+   the force is noted (`ScanRecord.settled_force_n`), not waited for;
+3. ``/scan/start`` while paused; once the controller is tracking the sim runs on; the scan runs
+   until the navigator's status is centred or failed, or 60 s of sim time (plus a margin) pass
+   (``/scan/stop``);
+4. the ground truth of the image the navigator's last decision was made on (its status'
+   ``time_s``) is taken; `outcome.judge` decides.
 """
 from __future__ import annotations
 
@@ -41,8 +45,7 @@ from .outcome import TIME_LIMIT_S, ScanOutcome, ScanRecord, judge
 
 SERVICE_TIMEOUT_S = 60.0
 STARTUP_TIMEOUT_S = 180.0  # torch and the U-Net load, the confidence kernel builds on first use
-SETTLED_N = 0.3  # the contact force within this of the set force before a scan starts
-FRESH_IMAGES = 3  # perception answers this many images of the new placement before a scan starts
+SETTLE_S = 1.5  # sim time between the reset and the start (the force ramps from 2 N to F_d in 0.6 s)
 STOP_MARGIN_S = 2.0  # sim seconds past the navigator's own 60 s timeout before the session stops the scan
 FINAL_STATES = ("centred", "failed")
 CONTROLLER = "admittance"
@@ -75,6 +78,7 @@ class ScanSession:
         self._ground_truth: list[tuple[float, np.ndarray]] = []  # (image stamp, seroma in probe)
         self._masks: list[tuple[float, bool]] = []  # (image stamp, visible)
         self._pose: tuple[float, Pose] | None = None
+        self.pose_s = -1.0  # stamp of the newest /probe/pose (s)
         self._last_stamp: float | None = None  # image stamp of the last latency taken
         self.desired_force_n = 5.0  # the controller's F_d and hard limit (N), `read_controller_limits`
         self.hard_limit_n = 20.0
@@ -113,6 +117,7 @@ class ScanSession:
         pose = Pose.from_quaternion((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
         t = _seconds(msg.header.stamp)
         self._pose = (t, pose)
+        self.pose_s = max(self.pose_s, t)
         record = self._record
         if record is not None:
             record.pose_t.append(t)
@@ -168,8 +173,8 @@ class ScanSession:
         self.client.wait(lambda: self.sim_s >= until_s, what, self.wall_timeout_s)
 
     # ------------------------------------------------------------------ one trial
-    def prepare(self, index: int, method: str, model: str) -> str:
-        """Navigator idle with ``method`` / ``model``, the sim at placement ``index``, the contact settled.
+    def prepare(self, index: int, method: str, model: str) -> tuple[str, float]:
+        """Navigator idle with ``method`` / ``model``, the sim at placement ``index`` after ``SETTLE_S``, paused.
 
         Args:
             index: the placement's index in the sim's scenario file.
@@ -177,10 +182,10 @@ class ScanSession:
             model: its model file ('' for the servo).
 
         Returns:
-            The sim's reset message.
+            The sim's reset message and the contact force (N) at the end of the settling.
 
         Raises:
-            GraphError: a service refused or never answered, or the contact did not settle.
+            GraphError: a service refused or never answered, or the sim did not run.
         """
         c, t = self.client, SERVICE_TIMEOUT_S
         c.trigger(f"/{NAVIGATOR}/reset", t)
@@ -188,17 +193,40 @@ class ScanSession:
             self._set_atomically(f"/{NAVIGATOR}", {"method": method, "model_path": model})
             self.method_loaded = (method, model)
         c.trigger("/admittance/set_mode/hold", t)
-        c.set_parameters("/sim", {"scenario_index": index}, t)
+        c.set_parameters("/sim", {"scenario_index": index, "pause_at_s": 0.0}, t)
+        before = self.pose_s
         ok, message = c.trigger("/sim/reset", t)
         if not ok:
             raise GraphError(f"/sim/reset refused placement {index}: {message}")
-        reset_at = self.sim_s
+        # the reset publishes the start state once (the sim holds still at t = 0): its stamp is t = 0
+        reset_at = c.wait(lambda: self.pose_s > before and self.pose_s, "the start state of the placement",
+                          self.wall_timeout_s)
         c.trigger("/admittance/reset", t)
-        seen = self.features_seen
-        c.wait(lambda: self.features_seen >= seen + FRESH_IMAGES and self.sim_s > reset_at,
-               "perception of the new placement", self.wall_timeout_s)
-        c.wait(self._settled, "the contact force to settle at the set force", self.wall_timeout_s)
-        return message
+        c.set_parameters("/sim", {"pause_at_s": SETTLE_S}, t)
+        c.wait(lambda: self.pose_s >= reset_at + SETTLE_S - 1e-4, "the contact to settle", self.wall_timeout_s)
+        # the navigator has decided on the last image before the pause (a start then uses its pose)
+        c.wait(lambda: self._navigator_time() >= reset_at + SETTLE_S - 1e-4, "the navigator at the pause",
+               self.wall_timeout_s)
+        return message, self._contact_force()
+
+    def _navigator_time(self) -> float:
+        try:
+            return float(self.navigator.get("time_s", "nan"))
+        except ValueError:
+            return float("nan")
+
+    def start(self) -> tuple[bool, str]:
+        """``/scan/start`` while the sim holds still; once the controller tracks, the sim runs on.
+
+        Returns:
+            The navigator's (success, message).
+        """
+        c, t = self.client, SERVICE_TIMEOUT_S
+        ok, message = c.trigger("/scan/start", t)
+        if ok:
+            c.wait(lambda: self._controller_mode() == "tracking", "the controller to track", t)
+        c.set_parameters("/sim", {"pause_at_s": -1.0}, t)
+        return ok, message
 
     def _set_atomically(self, node: str, values: dict) -> None:
         """Set parameters of ``node`` together (the navigator checks the method with its model file)."""
@@ -209,17 +237,18 @@ class ScanSession:
         if not result.successful:
             raise GraphError(f"{node} refused {values}: {result.reason}")
 
-    def _settled(self) -> bool:
-        s = self.controller
+    def _contact_force(self) -> float:
         try:
-            force, setpoint = float(s.get("contact_force_n", "nan")), float(s.get("force_setpoint_n", "nan"))
+            return float(self.controller.get("contact_force_n", "nan"))
         except ValueError:
-            return False
-        return (s.get("state") == "active" and s.get("mode") == "hold" and s.get("in_contact") == "true"
-                and abs(force - setpoint) < SETTLED_N and self._setpoint_reached(setpoint))
+            return float("nan")
 
-    def _setpoint_reached(self, setpoint: float) -> bool:
-        return abs(setpoint - self.desired_force_n) < 1e-3
+    def _controller_mode(self) -> str:
+        from rcl_interfaces.srv import GetParameters
+
+        response = self.client.call(GetParameters, "/admittance/get_parameters", GetParameters.Request(names=["mode"]),
+                                    SERVICE_TIMEOUT_S)
+        return response.values[0].string_value if response.values else ""
 
     def scan(self, index: int, scenario: str, method: str, model: str,
              on_state: Callable[[str], None] = lambda _s: None) -> ScanOutcome:
@@ -240,18 +269,18 @@ class ScanSession:
         """
         c, t = self.client, SERVICE_TIMEOUT_S
         on_state("reset")
-        self.prepare(index, method, model)
-        record = ScanRecord(hard_limit_n=self.hard_limit_n)
+        wall0 = time.monotonic()
+        _, settled_force = self.prepare(index, method, model)
+        record = ScanRecord(hard_limit_n=self.hard_limit_n, settled_force_n=settled_force)
         self._last_stamp = None
         self._record = record
-        wall0 = time.monotonic()
-        record.start_s = self.sim_s
-        ok, message = c.trigger("/scan/start", t)
+        record.start_s = self.pose_s
+        ok, message = self.start()
         if not ok:
             self._record = None
             record.end_s, record.state, record.reason = record.start_s, "failed", f"not started: {message}"
             return judge(scenario, method, record, index)
-        started_at = self.sim_s
+        started_at = record.start_s
         deadline_s = started_at + TIME_LIMIT_S + STOP_MARGIN_S
 
         def finished() -> bool:
@@ -263,14 +292,14 @@ class ScanSession:
         if self.navigator.get("state") not in FINAL_STATES:
             c.trigger("/scan/stop", t)
             c.wait(lambda: self.navigator.get("state") in FINAL_STATES, "the navigator to stop", t)
-        end_s = self.sim_s
         status = dict(self.navigator)
+        end_s = float(status.get("time_s", self.sim_s))  # the sim time of its last decision
         record.end_s = end_s
         record.state, record.reason = status.get("state", "failed"), status.get("reason", "none")
         record.side = float(status.get("side", 0.0) or 0.0)
         record.force_setpoint_n = float(self.controller.get("force_setpoint_n", "nan"))
-        c.wait(lambda: self._truth_after(end_s) is not None, "the ground truth of the final image", t)
-        record.seroma_probe_m, record.visible = self._truth_after(end_s)
+        c.wait(lambda: self._truth_after(end_s - 1e-6) is not None, "the ground truth of the final image", t)
+        record.seroma_probe_m, record.visible = self._truth_after(end_s - 1e-6)
         record.wall_s = time.monotonic() - wall0
         self._record = None
         return judge(scenario, method, record, index)

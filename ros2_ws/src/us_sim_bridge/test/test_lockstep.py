@@ -1,0 +1,70 @@
+"""The sim's lockstep without DDS: waits end on the answers, an absent participant stops being waited for."""
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from us_sim_bridge.lockstep import Lockstep
+
+
+class FakeClock:
+    """Wall time that moves only when a wait times out (the Condition's real timeout is bounded by POLL_S)."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        self.now += 0.3  # every look at the clock takes 0.3 s: a 1 s timeout passes after a few polls
+        return self.now
+
+
+def test_a_command_after_the_state_ends_the_wait():
+    lockstep = Lockstep((), timeout_s=5.0)
+    before = lockstep.commands
+    answer = threading.Timer(0.05, lockstep.command_received)
+    answer.start()
+    assert lockstep.wait_command(before, lambda: False) is None
+    assert lockstep.commands == before + 1 and lockstep.absent() == ()
+    # a command that came before the wait (counted since ``before``) ends it at once
+    before = lockstep.commands
+    lockstep.command_received()
+    assert lockstep.wait_command(before, lambda: False) is None
+
+
+def test_each_frame_consumer_must_be_done_with_the_image():
+    lockstep = Lockstep(("navigator", "recorder"), timeout_s=5.0)
+    lockstep.frame_done("navigator", 100)
+    assert not lockstep.frame_done("someone_else", 100)  # not waited for
+    threading.Timer(0.05, lockstep.frame_done, ("recorder", 100)).start()
+    assert lockstep.wait_frame(100, lambda: False) is None
+    assert lockstep.wait_frame(50, lambda: False) is None  # an older image: already done
+
+
+def test_a_silent_participant_is_marked_absent_until_it_answers():
+    lockstep = Lockstep(("navigator",), timeout_s=1.0, clock=FakeClock())
+    line = lockstep.wait_frame(100, lambda: False)
+    assert line and "navigator" in line and "1 s" in line
+    assert lockstep.absent() == ("navigator",)
+    assert lockstep.wait_frame(200, lambda: False) is None  # absent: not waited for, nothing more logged
+    lockstep.frame_done("navigator", 200)
+    assert lockstep.absent() == ()
+    line = lockstep.wait_command(lockstep.commands, lambda: False)
+    assert line and "controller" in line and lockstep.absent() == ("controller",)
+    lockstep.command_received()
+    assert lockstep.absent() == ()
+
+
+def test_a_stop_ends_a_wait():
+    lockstep = Lockstep(("navigator",), timeout_s=60.0)
+    stop = threading.Event()
+    threading.Timer(0.05, stop.set).start()
+    assert lockstep.wait_frame(100, stop.is_set) is None
+    assert lockstep.absent() == ()
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError, match="timeout_s"):
+        Lockstep((), timeout_s=0.0)
+    with pytest.raises(ValueError, match="distinct"):
+        Lockstep(("navigator", "navigator"), timeout_s=1.0)
