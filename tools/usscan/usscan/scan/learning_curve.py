@@ -275,7 +275,8 @@ def curve_markdown(cells: Sequence[CurveCell], trials: Sequence[dict], methods: 
     lines.append(f"| {BASELINE} (no demos) | " + " | ".join([f"{servo.rate.text()} [{_percent(servo.interval)}]"]
                                                             * len(demos)) + " |")
     lines += ["", "Per cell: failures by reason and peak contact force:", "",
-              "| method | demos | success | 95 % Wilson | failures (reason: count) | max peak force | force limit reached |",
+              "| method | demos | success | 95 % Wilson | failures (reason: count) | max peak force "
+              "| force limit reached |",
               "|:--|--:|--:|--:|:--|--:|--:|"]
     for c in cells:
         failures = ", ".join(f"{r}: {k}" for r, k in c.reasons.items()) or "none"
