@@ -5,7 +5,8 @@ frame ``probe``, sensor-data QoS), ``/scan/target_pose`` (geometry_msgs/PoseStam
 Publishes ``/velocity_controller/commands`` (std_msgs/Float64MultiArray, 7 joint velocities,
 panda_joint1..7) every ``1 / control_rate_hz`` s of the ROS clock (sim time with
 ``use_sim_time: true``) -- or, with ``lockstep: true``, once per /joint_states sample at its stamp,
-when the /ft/wrench of the same stamp is in (the sim's lockstep waits for that command; a target
+when the /ft/wrench of the same stamp is in, naming that stamp (`us_common.ros.frame_done.stamped_command`:
+the sim's lockstep waits for that command and applies it one state later; a target
 stamped ahead of the state then takes effect at its stamp, the navigator's fixed latency) -- and ``/scan/status`` (diagnostic_msgs/DiagnosticStatus) at
 ``status_rate_hz`` and at once on any change of mode, state or fault.
 
@@ -37,6 +38,7 @@ from std_srvs.srv import Trigger
 from us_common.robot_description import panda_probe_urdf_path
 from us_common.ros import qos
 from us_common.ros.conversions import wrench_to_array
+from us_common.ros.frame_done import stamped_command
 from us_common.ros.node_main import node_main, quiet_shutdown
 from us_common.ros.parameters import NodeParameters
 
@@ -45,6 +47,7 @@ from .kinematics import PandaProbeKinematics
 from .params import MODES, AdmittanceParams, ros_specs
 
 NODE_NAME = "admittance"
+PENDING_SAMPLES = 50  # lockstep: unpaired samples kept at most (0.2 s at 250 Hz)
 THROTTLE_S = 1.0
 # dynamic parameters: ROS name -> AdmittanceParams field
 _DYNAMIC = {"mode": "mode", "force.desired_n": "desired_force_n"}
@@ -62,9 +65,10 @@ class AdmittanceNode(Node):
         self._last_key: tuple | None = None
         self._cycles = 0
         self._status_every = max(1, round(self.params.control_rate_hz / self.params.status_rate_hz))
-        self._state_ns = -1  # lockstep: stamps (ns) of the newest joint state and wrench, and of the last cycle
-        self._wrench_ns = -1
-        self._cycle_ns = -1
+        self._state_ns = -1  # lockstep: the stamp (ns) of the state sample of the current cycle
+        self._cycle_ns = -1  # lockstep: the stamp of the last cycle
+        self._pending_joints: dict[int, JointState] = {}  # lockstep: samples waiting for their pair, by stamp
+        self._pending_wrenches: dict[int, WrenchStamped] = {}
         self._due_targets: deque[tuple[int, PoseStamped]] = deque()  # lockstep: targets stamped ahead
 
         self.command_pub = self.create_publisher(Float64MultiArray, "/velocity_controller/commands", qos.RELIABLE)
@@ -127,24 +131,43 @@ class AdmittanceNode(Node):
 
     def _on_joint_state(self, msg: JointState) -> None:
         if self.params.lockstep:
-            self._state_ns = max(self._state_ns, _stamp_ns(msg.header.stamp))
+            self._pending_joints[_stamp_ns(msg.header.stamp)] = msg
+            self._lockstep_cycles()
+            return
+        self._feed_joint_state(msg)
+
+    def _feed_joint_state(self, msg: JointState) -> None:
         self._feed("/joint_states", self.controller.set_joint_state, list(msg.name),
                    np.asarray(msg.position, dtype=float))
-        self._lockstep_cycle()
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
-        self._feed("/ft/wrench", self.controller.set_wrench, wrench_to_array(msg.wrench), msg.header.frame_id)
         if self.params.lockstep:
-            self._wrench_ns = max(self._wrench_ns, _stamp_ns(msg.header.stamp))
-            self._lockstep_cycle()
+            self._pending_wrenches[_stamp_ns(msg.header.stamp)] = msg
+            self._lockstep_cycles()
+            return
+        self._feed_wrench(msg)
 
-    def _lockstep_cycle(self) -> None:
-        """Lockstep: one cycle once the joint state and the wrench of a new stamp are both in."""
-        if self.params.lockstep and self._state_ns == self._wrench_ns and self._state_ns > self._cycle_ns:
-            self._cycle_ns = self._state_ns
-            while self._due_targets and self._due_targets[0][0] <= self._state_ns:
-                self._take_target(self._due_targets.popleft()[1])
-            self._cycle()
+    def _feed_wrench(self, msg: WrenchStamped) -> None:
+        self._feed("/ft/wrench", self.controller.set_wrench, wrench_to_array(msg.wrench), msg.header.frame_id)
+
+    def _lockstep_cycles(self) -> None:
+        """Lockstep: one cycle, in stamp order, for each stamp whose joint state and wrench are both in.
+
+        The sim may send the next state sample before this cycle's command is out (it waits one
+        state behind), so samples are kept by stamp and fed to the controller only at their cycle.
+        """
+        joints, wrenches = self._pending_joints, self._pending_wrenches
+        for stamp in sorted(set(joints) & set(wrenches)):
+            if stamp > self._cycle_ns:
+                self._cycle_ns = self._state_ns = stamp
+                self._feed_joint_state(joints[stamp])
+                self._feed_wrench(wrenches[stamp])
+                while self._due_targets and self._due_targets[0][0] <= stamp:
+                    self._take_target(self._due_targets.popleft()[1])
+                self._cycle()
+        for pending in (joints, wrenches):  # what can no longer be paired: older than the last cycle
+            for stamp in [k for k in pending if k <= self._cycle_ns] + sorted(pending)[:-PENDING_SAMPLES]:
+                pending.pop(stamp, None)
 
     def _on_target(self, msg: PoseStamped) -> None:
         if self.params.lockstep and _stamp_ns(msg.header.stamp) > self._state_ns >= 0:
@@ -172,7 +195,8 @@ class AdmittanceNode(Node):
         try:
             with quiet_shutdown(self.context):  # a stop mid-cycle is not an error
                 out = self.controller.step(self._now())  # never raises; a fault stops it instead
-                self.command_pub.publish(Float64MultiArray(data=[float(v) for v in out.qdot]))
+                self.command_pub.publish(stamped_command(out.qdot, self._cycle_ns) if self.params.lockstep
+                                         else Float64MultiArray(data=[float(v) for v in out.qdot]))
                 self._publish_status(out)
         except Exception as exc:  # noqa: BLE001 - a broken publish must not kill the node
             self.get_logger().error(f"control cycle failed: {type(exc).__name__}: {exc}",

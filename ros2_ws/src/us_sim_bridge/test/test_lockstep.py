@@ -19,17 +19,17 @@ class FakeClock:
         return self.now
 
 
-def test_a_command_after_the_state_ends_the_wait():
+def test_the_command_for_a_state_ends_the_wait_and_is_taken_once():
     lockstep = Lockstep((), timeout_s=5.0)
-    before = lockstep.commands
-    answer = threading.Timer(0.05, lockstep.command_received)
-    answer.start()
-    assert lockstep.wait_command(before, lambda: False) is None
-    assert lockstep.commands == before + 1 and lockstep.absent() == ()
-    # a command that came before the wait (counted since ``before``) ends it at once
-    before = lockstep.commands
-    lockstep.command_received()
-    assert lockstep.wait_command(before, lambda: False) is None
+    threading.Timer(0.05, lockstep.command_received, (4_000_000, [0.1] * 7)).start()
+    command, line = lockstep.take_command(4_000_000, lambda: False)
+    assert command == (0.1,) * 7 and line is None and lockstep.absent() == ()
+    # commands for later states are kept for their turn, older ones dropped when a newer one is taken
+    lockstep.command_received(8_000_000, [0.2] * 7)
+    lockstep.command_received(12_000_000, [0.3] * 7)
+    assert lockstep.take_command(12_000_000, lambda: False)[0] == (0.3,) * 7
+    lockstep.command_received(16_000_000, [0.4] * 7)
+    assert lockstep.take_command(16_000_000, lambda: False)[0] == (0.4,) * 7
 
 
 def test_each_frame_consumer_must_be_done_with_the_image():
@@ -49,9 +49,10 @@ def test_a_silent_participant_is_marked_absent_until_it_answers():
     assert lockstep.wait_frame(200, lambda: False) is None  # absent: not waited for, nothing more logged
     lockstep.frame_done("navigator", 200)
     assert lockstep.absent() == ()
-    line = lockstep.wait_command(lockstep.commands, lambda: False)
-    assert line and "controller" in line and lockstep.absent() == ("controller",)
-    lockstep.command_received()
+    command, line = lockstep.take_command(4_000_000, lambda: False)
+    assert command is None and line and "controller" in line and lockstep.absent() == ("controller",)
+    assert lockstep.take_command(8_000_000, lambda: False) == (None, None)  # absent: not waited for
+    lockstep.command_received(12_000_000, [0.0] * 7)
     assert lockstep.absent() == ()
 
 

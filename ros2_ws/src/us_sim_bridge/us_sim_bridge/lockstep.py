@@ -2,8 +2,11 @@
 
 With the lockstep on, the sim does not step on before the graph has answered what it published:
 
-- after a state sample, until the controller's next joint velocity command has come (the
-  controller, run with ``lockstep: true``, answers every state sample with one command);
+- after a state sample, until the controller's command for the *previous* state sample has come
+  (the controller, run with ``lockstep: true``, answers every state sample with one command that
+  names the sample's stamp); the sim applies it then, so a command acts from one state period
+  after the state it was computed from (4 ms at 250 Hz, a fixed delay like a real arm's), and the
+  controller computes while the sim steps;
 - before the next image, until every *frame consumer* (by name) has reported that it is done with
   the previous one (``/sim/frame_done``: the image's stamp, ``frame_id`` = the consumer's name).
   The sim steps on meanwhile (the image pipeline works while the control loop runs); a consumer's
@@ -27,7 +30,8 @@ POLL_S = 0.05  # how often a wait looks at ``stopped``
 
 
 class Lockstep:
-    """Counts the controller's commands and each frame consumer's newest done stamp; waits on them.
+    """Keeps the controller's commands by the stamp they answer and each frame consumer's newest done
+    stamp; waits on them.
 
     Args:
         frame_consumers: the names whose ``/sim/frame_done`` each image waits for.
@@ -45,21 +49,15 @@ class Lockstep:
         self.timeout_s = float(timeout_s)
         self._clock = clock
         self._changed = threading.Condition()
-        self._commands = 0
+        self._commands: dict[int, tuple[float, ...]] = {}  # state stamp (ns) -> joint velocities
         self._done_ns = {name: -1 for name in self.frame_consumers}
         self._absent: set[str] = set()
 
     # ------------------------------------------------------------------ answers (any thread)
-    @property
-    def commands(self) -> int:
-        """How many commands have come so far (take it before publishing a state sample)."""
+    def command_received(self, state_ns: int, joint_velocities) -> None:
+        """The controller's command for the state sample of ``state_ns`` came (applied by `take_command`)."""
         with self._changed:
-            return self._commands
-
-    def command_received(self) -> None:
-        """A joint velocity command came (refused ones count: the controller did answer)."""
-        with self._changed:
-            self._commands += 1
+            self._commands[int(state_ns)] = tuple(joint_velocities)
             self._absent.discard(CONTROLLER)
             self._changed.notify_all()
 
@@ -79,15 +77,20 @@ class Lockstep:
             return tuple(sorted(self._absent))
 
     # ------------------------------------------------------------------ waits (the sim's thread)
-    def wait_command(self, commands_before: int, stopped: Callable[[], bool]) -> str | None:
-        """Wait until a command has come after ``commands_before`` (the `commands` count taken before
-        the state sample was published).
+    def take_command(self, state_ns: int, stopped: Callable[[], bool]) -> tuple[tuple[float, ...] | None, str | None]:
+        """Wait for the command for the state sample of ``state_ns`` and take it (older ones are dropped).
 
         Returns:
-            A line to log when the controller was just marked absent, else None.
+            (the joint velocities, or None when none came: the controller is absent or the sim
+            stops), (a line to log when the controller was just marked absent, else None).
         """
-        return self._wait(CONTROLLER, lambda: self._commands > commands_before, stopped,
-                          "no joint velocity command")
+        line = self._wait(CONTROLLER, lambda: state_ns in self._commands, stopped,
+                          f"no joint velocity command for the state at {state_ns * 1e-9:.3f} s")
+        with self._changed:
+            command = self._commands.get(state_ns)
+            for stamp in [k for k in self._commands if k <= state_ns]:
+                del self._commands[stamp]
+        return command, line
 
     def wait_frame(self, stamp_ns: int, stopped: Callable[[], bool]) -> str | None:
         """Wait until every present frame consumer is done with the image of ``stamp_ns``.

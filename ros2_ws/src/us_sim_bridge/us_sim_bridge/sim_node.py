@@ -70,6 +70,9 @@ class SimNode(Node):
         self.runner.set_pause_at(self.params["pause_at_s"])
         self.lockstep = (Lockstep(self.params.frame_consumers, self.params["lockstep.timeout_s"])
                          if self.params["lockstep.enabled"] else None)
+        self._last_image_ns = -1  # lockstep: the stamp of the last image published
+        self._last_state_ns = -1  # lockstep: the stamp of the last state sample published
+        self._state_lock = threading.Lock()  # the sim thread and a reset both publish state samples
 
         self.clock_pub = self.create_publisher(Clock, "/clock", qos.CLOCK)
         self.joint_pub = self.create_publisher(JointState, "/joint_states", qos.RELIABLE)
@@ -97,7 +100,6 @@ class SimNode(Node):
             f"(0 = as fast as possible)" + (
                 f", lockstep with the controller and {list(self.lockstep.frame_consumers)}"
                 if self.lockstep is not None else ""))
-        self._last_image_ns = -1  # lockstep: the stamp of the last image published
         self._stop = threading.Event()
         self._loop = threading.Thread(target=self._run, name="sim_loop", daemon=True)
         self._loop.start()
@@ -160,10 +162,16 @@ class SimNode(Node):
         if out.image is not None:  # the consumers finish an image before the next one goes out
             self._log_lockstep(lockstep.wait_frame(self._last_image_ns, self._stopped))
             self._last_image_ns = out.image_ns
-        commands = lockstep.commands
-        self._publish(out)
-        if out.state is not None:
-            self._log_lockstep(lockstep.wait_command(commands, self._stopped))
+        with self._state_lock:
+            self._publish(out)
+            previous = self._last_state_ns
+            if out.state is not None:
+                self._last_state_ns = out.state.ns
+        if out.state is not None and previous >= 0:  # the command for the previous state acts from now on
+            command, line = lockstep.take_command(previous, self._stopped)
+            self._log_lockstep(line)
+            if command is not None:
+                self._apply_command(command)
 
     def _log_lockstep(self, line: str | None) -> None:
         if line:
@@ -177,9 +185,14 @@ class SimNode(Node):
         self.lockstep.frame_done(msg.frame_id, msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec)
 
     def _on_command(self, msg: Float64MultiArray) -> None:
-        why = self.runner.set_command(msg.data)
-        if self.lockstep is not None:
-            self.lockstep.command_received()  # after the command is in: the next step uses it
+        stamp = frame_done.command_stamp_ns(msg) if self.lockstep is not None else None
+        if stamp is not None:  # the lockstep applies it at its turn
+            self.lockstep.command_received(stamp, msg.data)
+            return
+        self._apply_command(msg.data)
+
+    def _apply_command(self, joint_velocities) -> None:
+        why = self.runner.set_command(joint_velocities)
         if why:
             self.get_logger().error(f"refused velocity command: {why}", throttle_duration_sec=THROTTLE_S)
 
@@ -203,7 +216,9 @@ class SimNode(Node):
             state = self.runner.reset(scenario)
         except (ValueError, OSError) as exc:
             return False, f"reset refused: {exc}"
-        self._publish(StepOutput(state))
+        with self._state_lock:
+            self._publish(StepOutput(state))
+            self._last_state_ns = state.ns
         self.scenario_pub.publish(String(data=json.dumps(scenario.to_json())))
         contact = self.world.contact()
         return True, (f"loaded scenario '{scenario.name}': probe at the start pose, "

@@ -2,7 +2,7 @@
 
 The services and topics it uses are the nodes' own: ``/navigator/reset``, ``/navigator/set_parameters``
 (method, model_path), ``/scan/start``, ``/scan/stop``; ``/admittance/set_mode/hold``,
-``/admittance/reset``; ``/sim/set_parameters`` (scenario_index) + ``/sim/reset``. It watches ``/clock``,
+``/admittance/reset``; ``/sim/set_parameters`` (scenario_index) + ``/sim/reset``. It watches
 ``/scan/status`` (navigator and controller), ``/probe/pose``, ``/ft/wrench``, ``/us/features``,
 ``/scan/alpha`` and the ground truth ``/sim/ground_truth/seroma`` + ``/sim/ground_truth/mask``.
 
@@ -31,7 +31,6 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float32MultiArray
 from std_srvs.srv import Trigger
@@ -68,7 +67,6 @@ class ScanSession:
         self.client = GraphClient("usscan_scan", check)
         self.wall_timeout_s = wall_timeout_s
         self.lock = threading.Lock()
-        self.sim_s = 0.0
         self.navigator: dict[str, str] = {}
         self.navigator_at = 0.0  # sim time of the last navigator status
         self.controller: dict[str, str] = {}
@@ -83,7 +81,6 @@ class ScanSession:
         self.desired_force_n = 5.0  # the controller's F_d and hard limit (N), `read_controller_limits`
         self.hard_limit_n = 20.0
         c = self.client
-        c.watch(Clock, "/clock", qos.CLOCK, self._on_clock)
         c.watch(DiagnosticStatus, "/scan/status", qos.RELIABLE, self._on_status)
         c.watch(PoseStamped, "/probe/pose", qos.RELIABLE, self._on_pose)
         c.watch(WrenchStamped, "/ft/wrench", qos.SENSOR, self._on_wrench)
@@ -93,8 +90,10 @@ class ScanSession:
         c.watch(Image, "/sim/ground_truth/mask", qos.RELIABLE, self._on_mask)
 
     # ------------------------------------------------------------------ topics
-    def _on_clock(self, msg: Clock) -> None:
-        self.sim_s = _seconds(msg.clock)
+    @property
+    def sim_s(self) -> float:
+        """The sim time (s) of the newest /probe/pose (the state samples' clock; /clock is not watched)."""
+        return max(0.0, self.pose_s)
 
     def _on_status(self, msg: DiagnosticStatus) -> None:
         values = {kv.key: kv.value for kv in msg.values}
@@ -161,7 +160,7 @@ class ScanSession:
         """Wait until the sim steps, perception and both statuses publish and the services are up;
         then read the controller's set force and limit."""
         c = self.client
-        c.wait(lambda: self.sim_s > 0, "/clock from the sim", timeout_s)
+        c.wait(lambda: self.sim_s > 0, "/probe/pose from the sim", timeout_s)
         c.wait(lambda: self.features_seen > 0, "/us/features from the segmentation node", timeout_s)
         c.wait(lambda: bool(self.controller), "/scan/status from the admittance controller", timeout_s)
         c.wait(lambda: bool(self.navigator), "/scan/status from the navigator", timeout_s)
