@@ -118,13 +118,10 @@ def test_every_n_scans_the_same_placements_with_models_of_its_own_set(training, 
     seen = []
     trials = lc.run_curve(loop, placements, training, ("iprompt", "interval"), seen.append)
     assert seen == trials
-    names = [s.name for s in placements]
-    assert loop.calls[:2] == [(n, "servo") for n in names]  # the servo once per placement
-    for k, n in enumerate((3, 5)):
-        block = trials[2 + 4 * k: 6 + 4 * k]
-        assert [(t["scenario"], t["method"]) for t in block] == [(s, m) for s in names for m in ("iprompt", "interval")]
-        assert all(t["n_demos"] == n for t in block)
-    assert [t["n_demos"] for t in trials[:2]] == [None, None]
+    per_placement = [("servo", None)] + [(m, n) for n in (3, 5) for m in ("iprompt", "interval")]
+    expected = [(s.name, m, n) for s in placements for m, n in per_placement]
+    assert [(t["scenario"], t["method"], t["n_demos"]) for t in trials] == expected  # the servo once per placement
+    assert loop.calls == [(name, m) for name, m, _ in expected]
     assert [count for count, _ in fitted] == [3, 5]
     for (_, arrays), n in zip(fitted, (3, 5)):
         for a, b in zip(arrays, training[n].arrays):

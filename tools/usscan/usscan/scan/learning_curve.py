@@ -13,10 +13,11 @@ runs the ROS-free closed loop (`usscan.scan.closed_loop.ClosedLoop`) so:
   selection per n.
 - **Placements, paired.** ``N`` test placements, the same for every n: exactly the file
   ``usscan scenarios --count N --seed S`` writes (drawn again until the arm can reach the start).
-- **Trials.** The servo baseline once per placement (it needs no demonstrations), then for each n
-  every placement with each method. Perception: geometric (perfect segmentation, coupling-based
-  confidence map; fast) or, with ``--rendered``, the simulated image through the U-Net and the
-  Karamalis confidence map. The training columns are the expert's either way (as in the harness).
+- **Trials.** Placement after placement: the servo baseline once (it needs no demonstrations),
+  then each n with each method (an interrupted run leaves a complete paired curve). Perception:
+  geometric (perfect segmentation, coupling-based confidence map; fast) or, with ``--rendered``,
+  the simulated image through the U-Net and the Karamalis confidence map. The training columns are
+  the expert's either way (as in the harness).
 
 DIR gets ``learning_curve.json`` (settings, training sets, placements, every trial with ``n_demos``
 (null for the servo), the table; rewritten after every trial), ``learning_curve.md`` (success k/N and
@@ -152,7 +153,10 @@ def trial_record(trial: Trial, n_demos: int | None) -> dict[str, Any]:
 
 def run_curve(loop: ClosedLoop, placements: Sequence[Scenario], training: dict[int, TrainingSet],
               methods: Sequence[str], on_trial: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """Every trial of the learning curve: the servo on each placement, then per n each placement and method.
+    """Every trial of the learning curve, placement by placement: the servo, then each n with each method.
+
+    The models of every n are fitted first; the trials then run placement after placement, so the
+    trials of an interrupted run are a complete paired curve over the placements they reached.
 
     Args:
         loop: the closed loop (``run(scenario, navigator, method) -> Trial``).
@@ -171,13 +175,12 @@ def run_curve(loop: ClosedLoop, placements: Sequence[Scenario], training: dict[i
         if on_trial is not None:
             on_trial(records[-1])
 
+    models = {n: fit_models(list(training[n].arrays), training[n].durations) for n in sorted(training)}
     for scenario in placements:
         scan(scenario, BASELINE, {}, None)
-    for n in sorted(training):
-        models = fit_models(list(training[n].arrays), training[n].durations)
-        for scenario in placements:
+        for n, fitted in models.items():
             for method in methods:
-                scan(scenario, method, models, n)
+                scan(scenario, method, fitted, n)
     return records
 
 
