@@ -53,26 +53,29 @@ def model_path(models_dir: Path | None, method: str) -> str:
     return str(path.resolve())
 
 
-def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR) -> list[NodeSpec]:
+def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR,
+                lockstep: bool = True) -> list[NodeSpec]:
     """The scan graph; the navigator starts with the servo (no model) and is set per trial.
 
     Args:
         scenario_file: the scenario file the sim loads.
-        real_time_factor: the cap of the sim's pace, a multiple of real time.
+        real_time_factor: the cap of the sim's pace (lockstep) or its pace, a multiple of real time.
+        lockstep: the sim's lockstep; False: every node runs on at its own speed, as on a real
+            robot (for the real-time latency benchmark).
 
     Returns:
         The node specs.
     """
     return [
-        *robot_graph_specs(scenario_file, real_time_factor, frame_consumers=(NAVIGATOR,)),
+        *robot_graph_specs(scenario_file, real_time_factor, frame_consumers=(NAVIGATOR,) if lockstep else None),
         NodeSpec("us_promp_core", "promp_navigator", name=NAVIGATOR, params_files=["config/navigator.yaml"],
-                 parameters={"lockstep": True}),
+                 parameters={"lockstep": lockstep}),
     ]
 
 
 @contextmanager
 def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: float = REAL_TIME_FACTOR,
-               wall_timeout_s: float = 600.0) -> Iterator[ScanSession]:
+               wall_timeout_s: float = 600.0, lockstep: bool = True) -> Iterator[ScanSession]:
     """Start the scan graph, wait until it is ready and yield a `ScanSession` on it.
 
     The graph is registered as ``name`` so another terminal can join it; it stops on the way out.
@@ -83,6 +86,7 @@ def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: 
         name: the name to join the graph by.
         real_time_factor: the sim's pace, a multiple of real time.
         wall_timeout_s: the session's wall-clock deadline for each wait (s).
+        lockstep: the sim's lockstep (`graph_specs`).
 
     Returns:
         A context manager yielding the session.
@@ -94,9 +98,10 @@ def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: 
     from ..graphs import join_hint, registered
     from .session import ScanSession
 
-    specs = graph_specs(scenario_file.resolve(), real_time_factor)
-    print(f"starting {len(specs)} nodes: {', '.join(s.label for s in specs)} (lockstep, at most "
-          f"{real_time_factor:g} x real time; logs in {log_dir})", file=sys.stderr)
+    specs = graph_specs(scenario_file.resolve(), real_time_factor, lockstep)
+    pace = f"lockstep, at most {real_time_factor:g}" if lockstep else f"free-running at {real_time_factor:g}"
+    print(f"starting {len(specs)} nodes: {', '.join(s.label for s in specs)} ({pace} x real time; logs in {log_dir})",
+          file=sys.stderr)
     with registered(name) as record, Graph(specs, log_dir) as graph:
         print(join_hint(record.name), file=sys.stderr)
         with ScanSession(graph.check, wall_timeout_s) as session:

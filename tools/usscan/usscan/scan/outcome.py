@@ -70,6 +70,7 @@ class ScanRecord:
         features_t, features: /us/features during the scan ([area, lateral, depth, visible]).
         alpha_t, alpha: the mean of /scan/alpha during the scan.
         latencies_s: the navigator's image-to-target latencies (one per image).
+        compute_s: the navigator core's computation for each of those images (s of wall time).
         wall_s: wall-clock seconds of the trial (reset, settling and scan).
         settled_force_n: the controller's contact force when the scan started.
     """
@@ -95,6 +96,7 @@ class ScanRecord:
     alpha_t: list[float] = field(default_factory=list)
     alpha: list[float] = field(default_factory=list)
     latencies_s: list[float] = field(default_factory=list)
+    compute_s: list[float] = field(default_factory=list)
     wall_s: float = 0.0
     settled_force_n: float = math.nan
 

@@ -73,6 +73,7 @@ class ScanSession:
         self.features_seen = 0
         self.method_loaded: tuple[str, str] | None = None
         self._record: ScanRecord | None = None
+        self.last_record: ScanRecord | None = None  # the record of the last trial (its raw series)
         self._ground_truth: list[tuple[float, np.ndarray]] = []  # (image stamp, seroma in probe)
         self._masks: list[tuple[float, bool]] = []  # (image stamp, visible)
         self._pose: tuple[float, Pose] | None = None
@@ -110,6 +111,7 @@ class ScanSession:
                 if np.isfinite(stamp) and stamp != self._last_stamp:
                     self._last_stamp = stamp
                     record.latencies_s.append(latency)
+                    record.compute_s.append(float(values.get("compute_s", "nan") or "nan"))
 
     def _on_pose(self, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation
@@ -301,6 +303,7 @@ class ScanSession:
         record.seroma_probe_m, record.visible = self._truth_after(end_s - 1e-6)
         record.wall_s = time.monotonic() - wall0
         self._record = None
+        self.last_record = record
         return judge(scenario, method, record, index)
 
     def read_controller_limits(self) -> None:
