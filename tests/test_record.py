@@ -1,6 +1,6 @@
 """usscan record: two short demonstrations headless (the whole graph, in this private namespace), read
-back with rosbags: topics, types, counts (published = recorded + lost, by the publishers' DDS sequence
-numbers), sim-time stamps in order, metadata; then trained on and the models loaded.
+back with rosbags: topics, types, counts (published = recorded, nothing lost, by the publishers' DDS
+sequence numbers), sim-time stamps in order, metadata; then trained on and the models loaded.
 
 (A second, independent counting probe in this process was tried and dropped: on 2 cores it lost
 messages itself, and once counted more than were published within the recorder's runs.)"""
@@ -58,13 +58,10 @@ def test_record_two_demonstrations_read_them_and_train(tmp_path, monkeypatch):
         assert types == {spec.name: spec.msgtype for spec in RECORDED_TOPICS}  # images included
         assert all(counts[t] > 0 for t in types), counts
         # the bag holds what the recorder counted, and every message the graph published during the
-        # demonstration is either in it or reported lost (per-publisher DDS sequence numbers) ...
+        # demonstration (per-publisher DDS sequence numbers): nothing lost
         assert counts == demo["recorded"], demo
-        assert {t: n + demo["lost"].get(t, 0) for t, n in counts.items()} == demo["published"], demo
-        # ... and losses are rare: in 1 of 5 clean-clone runs a stall of the recorder on this 2-core
-        # machine (running the whole graph) lost 14 of 2555 messages on each 250 Hz topic and 2 of 307
-        # images. "Nothing lost" is the goal and is not met yet (see docs/demonstrations.md); this bounds it.
-        assert all(lost <= 0.02 * demo["published"][t] for t, lost in demo["lost"].items()), demo
+        assert demo["lost"] == {}, demo
+        assert counts == demo["published"], demo
         assert all(counts[t] == 1 for t in LATCHED)
         record = read_bag(bag)
         assert record.metadata.scenario_name == scenarios[index].name

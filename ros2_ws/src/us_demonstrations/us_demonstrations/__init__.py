@@ -13,6 +13,8 @@ Modules (docs/demonstrations.md describes the bag format and the training arrays
 - `training`: `train_from_bags(bags_dir, out_dir)` -> `TrainingResult` (IProMP and
   IntervalIProMP with parameters selected by cross-validation, summary files).
 - `synthetic`: `write_synthetic_demonstration` writes a fake scan bag (tests, dry runs).
+- `transport`: the Fast DDS profile a recorded graph runs with (shared memory sized so that a
+  stalled recorder loses nothing), `with_recording_transport(env)`.
 
 Quick use::
 
