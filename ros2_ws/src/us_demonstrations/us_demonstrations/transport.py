@@ -6,12 +6,12 @@ host through shared memory. Each participant writes what it publishes into a seg
 freed once every reader has taken it out of its port; when the segment is full, the writer reuses
 the oldest buffers still waiting in a port, and that reader drops those samples on taking them.
 The sim's segment held 7 of its 64 KiB images, so a recorder whose receive thread stalled for
-50-400 ms on a loaded machine lost, at once, the sim's
-images, wrenches, poses and joint states of that moment (the reliable ones too: the repair, a
-resend from the publisher's 10 kept samples, did not bring them back). `FASTDDS_PROFILE` (``fastdds_recording.xml``)
-gives every participant a 16 MiB segment (about 4 s of the sim's output) and a port queue of 8192
-descriptors (default 512; the recorder takes in about 1400 samples a second). The segment is the publisher's:
-the profile has to reach the publishing processes, not only the recorder.
+50-400 ms on a loaded machine lost, at once, the sim's images, wrenches, poses and joint states of
+that moment (the reliable ones too: the repair, a resend from the publisher's 10 kept samples, did
+not bring them back). `FASTDDS_PROFILE` (``fastdds_recording.xml``) gives every participant a
+16 MiB segment (about 4 s of the sim's output) and a port queue of 8192 descriptors (default 512;
+the recorder takes in about 1400 samples a second). The segment is the publisher's: the profile
+has to reach the publishing processes, not only the recorder.
 """
 from __future__ import annotations
 
