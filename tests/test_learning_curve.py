@@ -154,6 +154,8 @@ def test_the_table_counts_the_trials():
     assert cells[("servo", None)].interval == wilson_interval(1, 2)
     assert cells[("iprompt", 5)].peak_force_max_n == 7.5
     assert cells[("interval", 5)].peak_force_max_n == 5.5
+    assert cells[("interval", 5)].success_duration_s == 12.0
+    assert cells[("interval", 5)].success_offset_mm == (0.5, 0.5)
 
 
 def test_paired_changes_name_the_placements():
@@ -172,11 +174,12 @@ def test_the_report_and_the_plot(tmp_path):
     assert f"| iprompt | 1/2 (50 %) [{100 * low:.0f}-{100 * high:.0f} %] | 1/2 (50 %) [" in text
     assert "| interval | 1/2 (50 %) [" in text and "| 2/2 (100 %) [" in text
     assert "| servo (no demos) | 1/2 (50 %)" in text
-    assert f"| interval | 3 | 1/2 (50 %) | {100 * low:.0f}-{100 * high:.0f} % | timeout: 1 | 7.5 N | 0 |" in text
+    assert (f"| interval | 3 | 1/2 (50 %) | {100 * low:.0f}-{100 * high:.0f} % | timeout: 1 | 7.5 N | 0 | 12.0 | "
+            "0.50 / 0.50 |") in text
     assert f"- iprompt: gained 1 ({p1}), lost 1 ({p2})" in text
-    path = tmp_path / "curve.png"
-    lc.plot_curve(path, cells, demos)
-    assert path.stat().st_size > 10_000
+    report = lc.write_report(tmp_path, trials, settings, methods, demos)
+    assert report.read_text() == text
+    assert (tmp_path / "learning_curve.png").stat().st_size > 10_000
 
 
 # ---------------------------------------------------------------------- the command on the real closed loop

@@ -197,6 +197,9 @@ class CurveCell:
         reasons: failure reason -> count (failed trials only).
         peak_force_max_n: the highest peak contact force of its trials (N).
         force_limit_hits: trials that reached the force limit.
+        success_duration_s: the median scan time of its successes (s; nan for none).
+        success_offset_mm: the median final |lateral|, |elevation| offset of the seroma centre in
+            its successes (mm; nan for none).
     """
 
     method: str
@@ -206,6 +209,8 @@ class CurveCell:
     reasons: dict[str, int]
     peak_force_max_n: float
     force_limit_hits: int
+    success_duration_s: float
+    success_offset_mm: tuple[float, float]
 
     def label(self) -> str:
         """'iprompt, 5 demos' or 'servo (no demos)'."""
@@ -229,11 +234,19 @@ def curve_table(trials: Sequence[dict], methods: Sequence[str], demos: Sequence[
         mine = [t for t in trials if t["method"] == method and t["n_demos"] == n]
         wins = sum(bool(t["success"]) for t in mine)
         reasons = Counter(t["reason"] for t in mine if not t["success"])
+        wins_of = [t for t in mine if t["success"]]
         cells.append(CurveCell(method, n, Rate(wins, len(mine)), wilson_interval(wins, len(mine)),
                                dict(sorted(reasons.items(), key=lambda kv: (-kv[1], kv[0]))),
                                max((float(t["peak_force_n"]) for t in mine), default=math.nan),
-                               sum(bool(t["force_limit_hit"]) for t in mine)))
+                               sum(bool(t["force_limit_hit"]) for t in mine),
+                               _median([t["duration_s"] for t in wins_of]),
+                               (_median([abs(t["final_lateral_mm"]) for t in wins_of]),
+                                _median([abs(t["final_elevation_mm"]) for t in wins_of]))))
     return cells
+
+
+def _median(values: Sequence[float]) -> float:
+    return float(np.median(values)) if len(values) else math.nan
 
 
 def paired_changes(trials: Sequence[dict], method: str, low: int, high: int) -> tuple[list[str], list[str]]:
@@ -277,15 +290,17 @@ def curve_markdown(cells: Sequence[CurveCell], trials: Sequence[dict], methods: 
     servo = by_key[(BASELINE, None)]
     lines.append(f"| {BASELINE} (no demos) | " + " | ".join([f"{servo.rate.text()} [{_percent(servo.interval)}]"]
                                                             * len(demos)) + " |")
-    lines += ["", "Per cell: failures by reason and peak contact force:", "",
+    lines += ["", "Per cell: failures by reason, peak contact force, and the median time and final offset of the "
+              "successes:", "",
               "| method | demos | success | 95 % Wilson | failures (reason: count) | max peak force "
-              "| force limit reached |",
-              "|:--|--:|--:|--:|:--|--:|--:|"]
+              "| force limit reached | median time (s) | median final offset, lateral / elevation (mm) |",
+              "|:--|--:|--:|--:|:--|--:|--:|--:|--:|"]
     for c in cells:
         failures = ", ".join(f"{r}: {k}" for r, k in c.reasons.items()) or "none"
         demos_text = "-" if c.n_demos is None else str(c.n_demos)
         lines.append(f"| {c.method} | {demos_text} | {c.rate.text()} | {_percent(c.interval)} | {failures} | "
-                     f"{c.peak_force_max_n:.1f} N | {c.force_limit_hits} |")
+                     f"{c.peak_force_max_n:.1f} N | {c.force_limit_hits} | {c.success_duration_s:.1f} | "
+                     f"{c.success_offset_mm[0]:.2f} / {c.success_offset_mm[1]:.2f} |")
     if len(demos) > 1:
         lines += ["", f"Paired, {demos[0]} -> {demos[-1]} demonstrations (the same placements):", ""]
         for method in methods:
@@ -348,10 +363,29 @@ def write_json(out: Path, trials: Sequence[dict], settings: dict, training: dict
            "table": [{"method": c.method, "n_demos": c.n_demos, "successes": c.rate.successes,
                       "trials": c.rate.trials, "rate": c.rate.rate, "wilson95": list(c.interval),
                       "failure_reasons": c.reasons, "peak_force_max_n": c.peak_force_max_n,
-                      "force_limit_hits": c.force_limit_hits} for c in cells]}
+                      "force_limit_hits": c.force_limit_hits, "success_duration_s": c.success_duration_s,
+                      "success_offset_mm": list(c.success_offset_mm)} for c in cells]}
     path = out / "learning_curve.json"
     path.write_text(json.dumps(doc, indent=1, allow_nan=True) + "\n")
     return path
+
+
+def write_report(out: Path, trials: Sequence[dict], settings: dict, methods: Sequence[str],
+                 demos: Sequence[int]) -> Path:
+    """DIR/learning_curve.md and DIR/learning_curve.png from the trials; returns the report's path.
+
+    Args:
+        out: the output folder.
+        trials: the trial records.
+        settings: the run's settings (``placements``, ``seed``, ``train_seed``, ``perception``, ``wall_s``).
+        methods: the learned methods.
+        demos: the demonstration counts.
+    """
+    cells = curve_table(trials, methods, demos)
+    report = out / "learning_curve.md"
+    report.write_text(curve_markdown(cells, trials, methods, demos, settings))
+    plot_curve(out / "learning_curve.png", cells, demos)
+    return report
 
 
 # ---------------------------------------------------------------------- the command
@@ -456,10 +490,7 @@ def run(args: argparse.Namespace) -> int:
                 bar.close()
     settings["wall_s"] = time.monotonic() - started
     path = write_json(out, trials, settings, training, placements, methods, demos)
-    cells = curve_table(trials, methods, demos)
-    report = out / "learning_curve.md"
-    report.write_text(curve_markdown(cells, trials, methods, demos, settings))
-    plot_curve(out / "learning_curve.png", cells, demos)
+    report = write_report(out, trials, settings, methods, demos)
     print(report.read_text())
     print(f"{len(trials)} trials in {settings['wall_s'] / 60:.1f} min; {path}, {report}, {out / 'learning_curve.png'}")
     return code
