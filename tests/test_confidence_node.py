@@ -26,7 +26,8 @@ from us_common.ros.testing import WAIT_S, TopicProbe, wait_for  # noqa: E402
 from usscan.orchestrator import Graph, NodeSpec  # noqa: E402
 
 from us_perception import confidence_map, confidence_moment  # noqa: E402
-from us_perception.confidence.stream import SPECS, MapperSettings, close_mapper  # noqa: E402
+from us_perception.confidence.stream import MapperSettings, close_mapper  # noqa: E402
+from us_perception.confidence_node import NODE_SPECS  # noqa: E402
 from us_perception.synthetic_bmode import StreamSpec, bmode_stream  # noqa: E402
 
 
@@ -117,7 +118,7 @@ def test_image_conversion_accepts_mono8_and_32fc1_and_rejects_bad_frames(frames:
 
 
 def test_config_matches_the_specs() -> None:
-    assert parameter_file_mismatches(read_parameter_file(CONFIG), SPECS) == []
+    assert parameter_file_mismatches(read_parameter_file(CONFIG), NODE_SPECS) == []
 
 
 def test_settings_build_the_requested_mode_and_reject_bad_ones(frames: list[np.ndarray]) -> None:

@@ -46,6 +46,7 @@ from .confidence.stream import SPECS, ConfidenceStream, MapperSettings
 from .confidence_moment import MOMENT_ORDER, confidence_moment
 
 NODE_NAME = "confidence"
+NODE_SPECS = (*SPECS, LOCKSTEP_SPEC)  # the mapper's settings and the lockstep report
 ERROR_THROTTLE_S = 2.0
 
 
@@ -65,7 +66,7 @@ class ConfidenceNode(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        self.parameters = NodeParameters(self, (*SPECS, LOCKSTEP_SPEC), validate=_check_settings, apply=self._apply)
+        self.parameters = NodeParameters(self, NODE_SPECS, validate=_check_settings, apply=self._apply)
         settings = MapperSettings.from_values(self.parameters.values)
         self._dropped = 0
         self._conf_pub = self.create_publisher(Image, "/us/confidence", qos.SENSOR)
