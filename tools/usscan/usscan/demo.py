@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add this command's options to ``parser``."""
     parser.add_argument("--out", type=Path, default=Path("out/demo"), help="folder for everything (default out/demo)")
     parser.add_argument("--demos", type=int, default=6, help="demonstrations to record and train on (default 6, >= 3)")
-    parser.add_argument("--placements", type=int, default=4, help="new placements to scan (default 4)")
+    parser.add_argument("--placements", type=int, default=3, help="new placements to scan (default 3)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the training placements; the test placements use seed + 1 (default 0)")
     parser.add_argument("--servo", action="store_true", help="also scan with the visual-servo baseline")

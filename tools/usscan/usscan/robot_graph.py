@@ -30,9 +30,10 @@ def robot_graph_specs(scenario_file: Path, real_time_factor: float,
     return [
         NodeSpec("us_sim_bridge", "sim_node", params_files=["config/sim.yaml"], parameters=sim),
         NodeSpec("us_perception", "segmentation_node", params_files=["config/segmentation.yaml"],
-                 parameters={"lockstep": lockstep}),
+                 parameters={"lockstep": True} if lockstep else {}),
         NodeSpec("us_perception", "confidence_node", params_files=["config/confidence.yaml"],
-                 parameters={"lockstep": lockstep}),
+                 parameters={"lockstep": True} if lockstep else {}),
         NodeSpec("us_admittance", "admittance_node", params_files=["config/admittance.yaml"],
-                 parameters={"lockstep": lockstep}),
+                 # lockstep: its clock is the state samples' stamps, so it needs no /clock (250 callbacks/s less)
+                 parameters={"lockstep": True, "use_sim_time": False} if lockstep else {}),
     ]
