@@ -391,9 +391,8 @@ def write_report(out: Path, trials: Sequence[dict], settings: dict, methods: Seq
 # ---------------------------------------------------------------------- the command
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add this command's options to ``parser``."""
-    parser.description = ("Success against the number of training demonstrations: nested expert training sets, "
-                          "the same test placements for every count, iProMP / interval iProMP and the servo "
-                          "baseline in the ROS-free closed loop. Writes DIR/learning_curve.json, .md and .png.")
+    parser.description = (f"{parser.description}. The same test placements for every count, iProMP / interval "
+                          "iProMP and the servo baseline. Writes DIR/learning_curve.json, .md and .png.")
     parser.add_argument("--demos", default="5,10,25,50",
                         help=f"comma-separated demonstration counts, each >= {MIN_DEMOS} (default 5,10,25,50)")
     parser.add_argument("--placements", type=int, default=36, help="test placements (default 36)")
