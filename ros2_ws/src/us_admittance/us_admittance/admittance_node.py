@@ -131,8 +131,7 @@ class AdmittanceNode(Node):
 
     def _on_joint_state(self, msg: JointState) -> None:
         if self.params.lockstep:
-            self._pending_joints[_stamp_ns(msg.header.stamp)] = msg
-            self._lockstep_cycles()
+            self._hold_for_cycle(self._pending_joints, msg)
             return
         self._feed_joint_state(msg)
 
@@ -142,13 +141,17 @@ class AdmittanceNode(Node):
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         if self.params.lockstep:
-            self._pending_wrenches[_stamp_ns(msg.header.stamp)] = msg
-            self._lockstep_cycles()
+            self._hold_for_cycle(self._pending_wrenches, msg)
             return
         self._feed_wrench(msg)
 
     def _feed_wrench(self, msg: WrenchStamped) -> None:
         self._feed("/ft/wrench", self.controller.set_wrench, wrench_to_array(msg.wrench), msg.header.frame_id)
+
+    def _hold_for_cycle(self, pending: dict, msg: JointState | WrenchStamped) -> None:
+        """Lockstep: keep a sample by its stamp until its pair is in, then run the cycles now due."""
+        pending[_stamp_ns(msg.header.stamp)] = msg
+        self._lockstep_cycles()
 
     def _lockstep_cycles(self) -> None:
         """Lockstep: one cycle, in stamp order, for each stamp whose joint state and wrench are both in.

@@ -29,7 +29,7 @@ from collections.abc import Callable
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
-from rcl_interfaces.srv import SetParametersAtomically
+from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float32MultiArray
@@ -244,12 +244,14 @@ class ScanSession:
         except ValueError:
             return float("nan")
 
-    def _controller_mode(self) -> str:
-        from rcl_interfaces.srv import GetParameters
+    def _controller_parameters(self, names: list[str]) -> list:
+        """The controller's parameter values (rcl_interfaces ParameterValue) of ``names``."""
+        return list(self.client.call(GetParameters, "/admittance/get_parameters", GetParameters.Request(names=names),
+                                     SERVICE_TIMEOUT_S).values)
 
-        response = self.client.call(GetParameters, "/admittance/get_parameters", GetParameters.Request(names=["mode"]),
-                                    SERVICE_TIMEOUT_S)
-        return response.values[0].string_value if response.values else ""
+    def _controller_mode(self) -> str:
+        values = self._controller_parameters(["mode"])
+        return values[0].string_value if values else ""
 
     def scan(self, index: int, scenario: str, method: str, model: str,
              on_state: Callable[[str], None] = lambda _s: None) -> ScanOutcome:
@@ -308,12 +310,8 @@ class ScanSession:
 
     def read_controller_limits(self) -> None:
         """Read the controller's set force and hard limit (its parameters)."""
-        from rcl_interfaces.srv import GetParameters
-
-        response = self.client.call(GetParameters, "/admittance/get_parameters",
-                                    GetParameters.Request(names=["force.desired_n", "force.hard_limit_n"]),
-                                    SERVICE_TIMEOUT_S)
-        self.desired_force_n, self.hard_limit_n = (float(v.double_value) for v in response.values)
+        values = self._controller_parameters(["force.desired_n", "force.hard_limit_n"])
+        self.desired_force_n, self.hard_limit_n = (float(v.double_value) for v in values)
 
     def _truth_after(self, end_s: float) -> tuple[np.ndarray, bool] | None:
         with self.lock:
