@@ -149,16 +149,20 @@ def test_node_answers_and_survives_bad_frames(tmp_path, frames: list[np.ndarray]
         probe = ConfidenceProbe()
         try:
             probe.wait_for(lambda: probe.pub.get_subscription_count() > 0, "the node's /us/image subscription")
-            answer = probe.send_until_answered(frame_msg(frames[0], sec=11))
+            lifted = frames[0].copy()
+            lifted[:, :16] = 0  # the left fifth of the array off the skin
+            answer = probe.send_until_answered(frame_msg(lifted, sec=11))
             assert (answer.height, answer.width, answer.encoding, answer.step) == (96, 80, "32FC1", 320)
             assert answer.header.frame_id == "probe" and answer.header.stamp.nanosec == 123
-            expected = confidence_map(frames[0])
+            expected = confidence_map(lifted)
             assert np.abs(map_of(answer) - expected).max() <= 1e-6
             probe.wait_for(lambda: len(probe.moments) > 0, "a confidence moment")
             moment = probe.moments[-1]
-            assert [d.label for d in moment.layout.dim] == ["moment,moment_normalised,mean_confidence"]
-            assert moment.layout.dim[0].size == 3
-            np.testing.assert_allclose(moment.data, confidence_moment(expected).as_array(), rtol=1e-5)
+            assert [d.label for d in moment.layout.dim] == [
+                "moment,moment_normalised,mean_confidence,uncoupled_left,uncoupled_right"]
+            assert moment.layout.dim[0].size == 5
+            np.testing.assert_allclose(moment.data[:3], confidence_moment(expected).as_array(), rtol=1e-5)
+            np.testing.assert_allclose(moment.data[3:], [16 / 80, 0.0], atol=1e-6)
 
             rgb = np.zeros((96, 240), np.uint8)
             nan = frames[1].astype(np.float32)

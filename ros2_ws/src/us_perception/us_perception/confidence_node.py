@@ -6,7 +6,9 @@ A thin rclpy wrapper around `us_perception.confidence.stream.ConfidenceStream` a
 - subscribes ``/us/image`` (sensor_msgs/Image mono8 / 8UC1, or 32FC1; sensor-data QoS, depth 1);
 - publishes ``/us/confidence`` (32FC1 map in [0, 1], the image's header; sensor-data QoS) and
   ``/us/confidence_moment`` (std_msgs/Float32MultiArray, one dimension labelled
-  ``moment,moment_normalised,mean_confidence``, data in that order; reliable, depth 10);
+  ``moment,moment_normalised,mean_confidence,uncoupled_left,uncoupled_right``, data in that order;
+  reliable, depth 10): the map's moments and the image's contact at each edge of the array
+  (`us_perception.contact`; readers pick values by label, so the first three keep their meaning);
 - the stream solves on worker threads that always take the newest frame: frames that arrive while
   they are busy replace each other (no backlog), and the executor keeps handling messages and
   parameter requests meanwhile. With ``workers`` = 1 one thread solves in this process; with
@@ -44,6 +46,7 @@ from us_common.ros.parameters import NodeParameters
 
 from .confidence.stream import SPECS, ConfidenceStream, MapperSettings
 from .confidence_moment import MOMENT_ORDER, confidence_moment
+from .contact import CONTACT_ORDER, ContactExtent, image_contact
 
 NODE_NAME = "confidence"
 NODE_SPECS = (*SPECS, LOCKSTEP_SPEC)  # the mapper's settings and the lockstep report
@@ -84,16 +87,19 @@ class ConfidenceNode(Node):
     def _on_image(self, msg: Image) -> None:
         try:
             image = image_from_msg(msg)
+            contact = image_contact(image)
         except ValueError as exc:
             self._dropped += 1
             self._log_error(f"dropped a bad /us/image frame ({self._dropped} so far): {exc}")
             self._done.publish(msg.header.stamp)
             return
-        self.stream.submit(stamp_key(msg.header), msg.header, image)
+        self.stream.submit(stamp_key(msg.header), (msg.header, contact), image)
 
-    def _publish(self, _key: object, header: object, conf: np.ndarray) -> None:
-        """Runs on a stream worker thread, in stamp order."""
-        moment = labelled_array(MOMENT_ORDER, confidence_moment(conf).as_array())
+    def _publish(self, _key: object, tag: tuple[Any, ContactExtent], conf: np.ndarray) -> None:
+        """Runs on a stream worker thread, in stamp order; ``tag`` is the frame's header and contact."""
+        header, contact = tag
+        moment = labelled_array(MOMENT_ORDER + CONTACT_ORDER,
+                                np.concatenate([confidence_moment(conf).as_array(), contact.as_array()]))
         with quiet_shutdown(self.context):
             self._conf_pub.publish(image_msg(conf.astype(np.float32), header))
             self._moment_pub.publish(moment)

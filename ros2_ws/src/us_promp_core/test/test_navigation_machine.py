@@ -1,4 +1,5 @@
-"""The shared scan state machine: start / stop, timeout, fault, lost, stale hold, contact restoring, rate limits."""
+"""The shared scan state machine: start / stop, timeout, fault, lost, stale hold, contact restoring and keeping,
+rate limits."""
 import math
 
 import numpy as np
@@ -28,10 +29,11 @@ class Ahead(ScanMachine):
         return Plan(goal, np.zeros((0, 7)), "ahead", done=self.centred)
 
 
-def feed(machine: ScanMachine, t: float, pose: Pose, visible: bool = True, confidence=GOOD, stamp=None):
+def feed(machine: ScanMachine, t: float, pose: Pose, visible: bool = True, confidence=GOOD, stamp=None,
+         edges=(0.0, 0.0)):
     stamp = t if stamp is None else stamp
     machine.observe_features(Features(stamp, 1e-4, 0.0, 0.02, visible))
-    machine.observe_confidence(Confidence(stamp, confidence[1], confidence[0]))
+    machine.observe_confidence(Confidence(stamp, confidence[1], confidence[0], *edges))
     machine.observe_probe(ProbeState(t, pose))
     return machine.step(t)
 
@@ -120,7 +122,68 @@ def test_a_poor_image_holds_and_tilts_the_lost_side_into_the_tissue(side):
     assert out.detail == "ahead"
 
 
+class Still(Ahead):
+    """A method that wants the probe where it is, with the probe's orientation (as the servo plans)."""
+
+    def _plan(self, now, dt, features, probe, new_image):
+        return Plan(probe, np.zeros((0, 7)), "still", done=self.centred)
+
+
+def tilt_about_y(pose: Pose) -> float:
+    return float(Rotation.from_matrix(pose.rotation).as_rotvec()[1])
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_an_uncoupled_edge_in_a_good_image_rolls_the_face_back_and_delays_centred(side):
+    config = MachineConfig(max_angular_speed_radps=10.0)
+    machine = Still(config)
+    pose = Pose(np.zeros(3), np.eye(3))
+    machine.observe_probe(ProbeState(0.0, pose))
+    machine.start(0.0)
+    for k in range(6):
+        feed(machine, 0.01 * k, pose)
+    machine.centred = True
+    edges = (0.3, 0.0) if side < 0 else (0.0, 0.3)  # the left (-x) or the right edge off the skin
+    probe = pose
+    tilts = []
+    for k in range(10):  # the probe follows the target exactly
+        out = feed(machine, 0.1 + 0.1 * k, probe, edges=edges)
+        assert out.state is ScanState.SCANNING and "keeping contact" in out.detail
+        probe = out.target
+        tilts.append(tilt_about_y(probe))
+    # the lost side's end goes down (+z): a steady tilt rate (capped), not compounded by the method
+    # planning from the tilted probe
+    rate = min(config.align_gain_radps * 0.3, config.restore_tilt_rate_radps)
+    np.testing.assert_allclose(np.diff(tilts), -side * rate * 0.1, rtol=1e-6)
+    assert (probe.rotation @ np.array([side * 0.02, 0.0, 0.0]))[2] > 0
+    assert out.diagnostics["edge_imbalance"] == pytest.approx(-side * 0.3)
+    out = feed(machine, 1.2, probe, edges=(0.015, 0.0))  # within the deadband: may end now
+    assert out.state is ScanState.CENTRED
+    assert tilt_about_y(out.target) == pytest.approx(tilts[-1], abs=1e-9)  # within the deadband: kept
+
+
+def test_a_balanced_or_small_edge_loss_is_left_alone():
+    machine, pose = started()
+    for k in range(5):
+        out = feed(machine, 0.1 + 0.1 * k, pose, edges=(0.2, 0.19))  # both edges alike: not a roll
+        assert tilt_about_y(out.target) == 0.0
+    out = feed(machine, 0.7, pose, edges=(0.015, 0.0))
+    assert tilt_about_y(out.target) == 0.0
+
+
+def test_the_uncoupled_edge_names_the_side_to_restore():
+    machine, pose = started(MachineConfig(restore_tilt_rate_radps=0.1, max_restore_tilt_rad=0.05))
+    mean, moment = GOOD
+    poor = (0.5 * mean, 0.5 * moment)  # the moment alone names no side
+    for k in range(20):
+        out = feed(machine, 0.1 + 0.1 * k, pose, confidence=poor, edges=(0.0, 0.4))
+    assert out.detail.startswith("restoring contact")
+    assert tilt_about_y(out.target) == pytest.approx(-0.05, abs=1e-6)  # the right side (+x) pressed in
+
+
 def test_config_is_checked():
     with pytest.raises(ValueError):
         MachineConfig(timeout_s=0.0)
+    with pytest.raises(ValueError, match="align_deadband"):
+        MachineConfig(align_deadband=0.1, centred_max_imbalance=0.05)
     assert math.isclose(MachineConfig().quality.max_age_s, 0.2)

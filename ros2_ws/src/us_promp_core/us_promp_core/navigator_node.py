@@ -7,7 +7,7 @@ controller's mode and republishes the target often enough for the controller's w
 
 Subscribes: ``/us/features`` (std_msgs/Float32MultiArray, labelled area_m2, centroid_lateral_m,
 centroid_depth_m, visible), ``/us/confidence_moment`` (labelled moment, moment_normalised,
-mean_confidence), ``/probe/pose`` (geometry_msgs/PoseStamped, ``world``, newest only),
+mean_confidence and, when present, uncoupled_left, uncoupled_right), ``/probe/pose`` (geometry_msgs/PoseStamped, ``world``, newest only),
 ``/scan/status`` (the controller's fault, by ``controller_status_name``), ``/us/mask`` (only its
 header: the stamp of the image the next features come from, for the latency).
 Publishes: ``/scan/target_pose`` (geometry_msgs/PoseStamped, ``world``) at each new image and every
@@ -69,6 +69,7 @@ METHODS = ("iprompt", "interval", "servo")
 MODEL_CLASS = {"iprompt": IProMP, "interval": IntervalIProMP}
 FEATURE_LABELS = ("area_m2", "centroid_lateral_m", "centroid_depth_m", "visible")
 MOMENT_LABELS = ("moment", "moment_normalised", "mean_confidence")
+CONTACT_LABELS = ("uncoupled_left", "uncoupled_right")  # optional: older publishers (and bags) lack them
 REBUILD = ("method", "model_path", "timeout_s")  # parameters whose change rebuilds the core
 NEWEST_RELIABLE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 STALLED_S = 0.1  # lockstep: no image for this long (node clock) -> the timer steps the core again
@@ -120,6 +121,12 @@ def labelled_values(msg: Float32MultiArray, names: Sequence[str]) -> list[float]
     if not all(math.isfinite(v) for v in values):
         raise ValueError(f"non-finite values {values}")
     return values
+
+
+def _has_labels(msg: Float32MultiArray, names: Sequence[str]) -> bool:
+    """True when the array's layout label names all of ``names``."""
+    label = msg.layout.dim[0].label if msg.layout.dim else ""
+    return all(n in label.split(",") for n in names)
 
 
 def make_core(values: dict[str, Any]) -> ScanMachine:
@@ -247,13 +254,16 @@ class NavigatorNode(Node):
     def _on_confidence(self, msg: Float32MultiArray) -> None:
         try:
             _, normalised, mean = labelled_values(msg, MOMENT_LABELS)
+            left, right = labelled_values(msg, CONTACT_LABELS) if _has_labels(msg, CONTACT_LABELS) else (0.0, 0.0)
+            if not (0.0 <= left <= 1.0 and 0.0 <= right <= 1.0):
+                raise ValueError(f"uncoupled shares {left}, {right} outside [0, 1]")
         except ValueError as exc:
             self._error(f"ignored /us/confidence_moment: {exc}")
             return
         if self._lockstep:
-            self._pending_confidence = Confidence(math.nan, normalised, mean)
+            self._pending_confidence = Confidence(math.nan, normalised, mean, left, right)
             return
-        self.core.observe_confidence(Confidence(self._now(), normalised, mean))
+        self.core.observe_confidence(Confidence(self._now(), normalised, mean, left, right))
 
     def _on_frame_done(self, msg: Header) -> None:
         """Lockstep: decide on an image once every input node is done with it, then say so."""

@@ -11,6 +11,8 @@
   made from the renderer's per-column acoustic coupling (C = coupling(column) x a depth decay), or
   *rendered*: the simulated ultrasound image -> `us_perception.Segmenter` (U-Net) ->
   `mask_features`, and the Karamalis confidence map (`ConfidenceMapper`) -> `confidence_moment`;
+  the contact at the edges of the array (`us_perception.contact`) from the coupling (geometric)
+  or the image's near field (rendered), as the confidence node publishes it;
 - the navigation core (`us_promp_core.navigation`: `PrompNavigator` or `VisualServo`), stepped
   at every image.
 
@@ -41,6 +43,7 @@ from us_admittance.params import AdmittanceParams
 from us_common.geometry import Pose
 from us_common.robot_description import panda_probe_urdf_path
 from us_perception.confidence_moment import confidence_moment
+from us_perception.contact import contact_extent, image_contact
 from us_promp_core import IntervalIProMP, IProMP
 from us_promp_core.navigation import (Confidence, Features, NavigatorConfig, ProbeState, PrompNavigator, ScanMachine,
                                       ScanState, ServoConfig, VisualServo, canonical_side)
@@ -109,7 +112,7 @@ class GeometricPerception:
         self.plane = plane
 
     def __call__(self, world: SimWorld, gap: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """(features [area, lateral, depth, visible], confidence [moment, normalised, mean])."""
+        """(features [area, lateral, depth, visible], confidence [moment, normalised, mean, uncoupled left, right])."""
         probe = world.probe_pose_in_phantom()
         features = world.phantom.section(probe, self.plane).as_array()
         coupling = column_coupling(world.phantom, probe, self.plane)
@@ -117,7 +120,8 @@ class GeometricPerception:
             coupling = coupling * gap
             if features[3] > 0 and not _seroma_coupled(features, gap, self.plane):
                 features = np.zeros(4)
-        return features, confidence_moment(geometric_confidence(coupling, self.plane.height_px)).as_array()
+        moment = confidence_moment(geometric_confidence(coupling, self.plane.height_px)).as_array()
+        return features, np.concatenate([moment, contact_extent(coupling).as_array()])
 
 
 def _seroma_coupled(features: np.ndarray, gap: np.ndarray, plane: ImagePlane) -> bool:
@@ -139,13 +143,14 @@ class RenderedPerception:
         self._features = mask_features
 
     def __call__(self, world: SimWorld, gap: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """(features [area, lateral, depth, visible], confidence [moment, normalised, mean])."""
+        """(features [area, lateral, depth, visible], confidence [moment, normalised, mean, uncoupled left, right])."""
         coupling = None
         if gap is not None:
             coupling = column_coupling(world.phantom, world.probe_pose_in_phantom(), self.plane) * gap
         image = world.render(coupling=coupling).image
         features = self._features(self.segmenter(image), self.plane.pixel_spacing_m).as_array()
-        return features, confidence_moment(self.mapper(image)).as_array()
+        return features, np.concatenate([confidence_moment(self.mapper(image)).as_array(),
+                                         image_contact(image).as_array()])
 
 
 # ---------------------------------------------------------------------- training data
@@ -285,7 +290,7 @@ class ClosedLoop:
             while pending and pending[0][0] + cfg.perception_delay_s <= t + 1e-9:
                 stamp, features, confidence = pending.pop(0)
                 navigator.observe_features(Features(stamp, features[0], features[1], features[2], features[3] > 0.5))
-                navigator.observe_confidence(Confidence(stamp, confidence[1], confidence[2]))
+                navigator.observe_confidence(Confidence(stamp, *confidence[1:5]))
                 if started is not None:
                     last_nav = navigator.step(t)
                     observations = last_nav.diagnostics.get("observations", 0.0)

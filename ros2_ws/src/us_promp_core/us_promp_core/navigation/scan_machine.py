@@ -8,9 +8,18 @@ go (`ScanMachine._plan`); the machine around it applies the rules that hold for 
 - *image quality first* (`quality`): while perception is stale (an input older than 0.2 s) the
   target stays where it was (the probe does not move on); while the image is poor (low confidence:
   partial contact, a gel gap) the probe holds where the poor stretch began and tilts about its
-  elevation axis (y) so that the side that lost contact presses in (the confidence moment tells
-  the side), at a bounded rate and angle; it goes on when the image is good again, keeping the
-  tilt that restored contact. The method's clock and observations pause meanwhile;
+  elevation axis (y) so that the side that lost contact presses in (the uncoupled edge of the
+  array tells the side, else the confidence moment), at a bounded rate and angle; it goes on when
+  the image is good again, keeping the tilt that restored contact. The method's clock and
+  observations pause meanwhile;
+- *contact kept*: in a good image one edge of the array may still be off the skin (the face
+  rolled against a curved surface after a lateral move). The seroma's part under that edge is not
+  imaged, so its centroid is biased towards the coupled side and a scan would centre the wrong
+  point. The machine rolls the face back (the same tilt about y, at ``align_gain_radps`` per unit
+  of edge imbalance, bounded as above) whenever the uncoupled shares of the two edges differ by
+  more than ``align_deadband``, and accepts a method's "centred" only when they differ by at most
+  ``centred_max_imbalance``. The methods plan in the untilted frame: the probe pose they see has
+  the machine's tilt taken out, and their targets get it back;
 - *safety*: the target moves at most ``max_speed_mps`` / ``max_angular_speed_radps`` per second
   and stays within ``max_lead_m`` of the probe in the probe's x-y plane (the beam axis is force
   regulated by the controller); a controller fault, ``timeout_s`` of scanning, or the seroma out
@@ -76,11 +85,25 @@ class Features:
 
 @dataclass(frozen=True)
 class Confidence:
-    """The confidence summary of one image (/us/confidence_moment): stamp (s), moment_normalised, mean."""
+    """The image-quality summary of one image (/us/confidence_moment).
+
+    Attributes:
+        stamp_s: the image's time (s).
+        moment_normalised, mean_confidence: the confidence map's scale-free moment and mean.
+        uncoupled_left, uncoupled_right: the share of the array's columns off the skin at its left
+            (-x) and right (+x) edge, in [0, 1] (`us_perception.contact`; 0 when not measured).
+    """
 
     stamp_s: float
     moment_normalised: float
     mean_confidence: float
+    uncoupled_left: float = 0.0
+    uncoupled_right: float = 0.0
+
+    @property
+    def edge_imbalance(self) -> float:
+        """uncoupled_left - uncoupled_right (> 0: the face is off the skin on its left side)."""
+        return self.uncoupled_left - self.uncoupled_right
 
 
 @dataclass(frozen=True)
@@ -133,8 +156,11 @@ class MachineConfig:
         max_speed_mps: the target's largest speed.
         max_angular_speed_radps: the target's largest angular speed.
         max_lead_m: the target at most this far ahead of the probe in the probe x-y plane.
-        restore_tilt_rate_radps: tilt speed while restoring contact.
-        max_restore_tilt_rad: the largest restoring tilt.
+        restore_tilt_rate_radps: tilt speed while restoring contact (also the cap while keeping it).
+        max_restore_tilt_rad: the largest tilt about y, restoring and keeping contact together.
+        align_gain_radps: tilt speed per unit of edge imbalance in good images (rad/s).
+        align_deadband: an edge imbalance (share of the columns) up to this is left alone.
+        centred_max_imbalance: the largest edge imbalance at which a scan may end centred.
         quality: the image-quality gate.
     """
 
@@ -144,12 +170,18 @@ class MachineConfig:
     max_angular_speed_radps: float = 0.2
     max_lead_m: float = 0.005
     restore_tilt_rate_radps: float = math.radians(4.0)
-    max_restore_tilt_rad: float = math.radians(8.0)
+    max_restore_tilt_rad: float = math.radians(15.0)
+    align_gain_radps: float = math.radians(20.0)
+    align_deadband: float = 0.02
+    centred_max_imbalance: float = 0.05
     quality: QualityConfig = QualityConfig()
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.align_deadband <= self.centred_max_imbalance <= 1.0:
+            raise ValueError(f"{type(self).__name__} needs 0 <= align_deadband <= centred_max_imbalance <= 1, got "
+                             f"{self.align_deadband} and {self.centred_max_imbalance}")
         for name in ("timeout_s", "lost_s", "max_speed_mps", "max_angular_speed_radps", "max_lead_m",
-                     "restore_tilt_rate_radps", "max_restore_tilt_rad"):
+                     "restore_tilt_rate_radps", "max_restore_tilt_rad", "align_gain_radps"):
             if not (isinstance(getattr(self, name), (int, float)) and getattr(self, name) > 0):
                 raise ValueError(f"{type(self).__name__}.{name} must be > 0, got {getattr(self, name)!r}")
 
@@ -289,13 +321,15 @@ class ScanMachine(abc.ABC):
             self._restore(dt, quality)
             return
         self._hold_pose = None
+        applied_tilt = self._tilt  # the tilt the probe is at (the last target's)
+        self._keep_contact(dt, c)
         new_image = f.stamp_s != self._used_stamp
         if f.visible or not self._may_lose_sight():  # the out-of-sight time counts only while the rule applies
             self._last_visible_s = now
         elif now - self._last_visible_s > self.machine_config.lost_s and self._may_lose_sight():
             self._finish(ScanState.FAILED, FailReason.LOST, f"seroma out of sight for {self.machine_config.lost_s} s")
             return
-        plan = self._plan(now, dt, f, p.pose, new_image)
+        plan = self._plan(now, dt, f, self._untilted(p.pose, applied_tilt), new_image)
         if new_image:
             self._used_stamp = f.stamp_s
             self._diagnostics["latency_s"] = now - f.stamp_s
@@ -303,7 +337,9 @@ class ScanMachine(abc.ABC):
         self._diagnostics.update(plan.diagnostics)
         self._target = self._limited(self._tilted(plan.target), p.pose, dt)
         self.detail = plan.stage
-        if plan.done:
+        if plan.done and abs(c.edge_imbalance) > self.machine_config.centred_max_imbalance:
+            self.detail = f"{plan.stage}: keeping contact before centring (edge imbalance {c.edge_imbalance:+.2f})"
+        elif plan.done:
             self._finish(ScanState.CENTRED, FailReason.NONE, "seroma centred")
         elif plan.exhausted:
             self._finish(ScanState.FAILED, FailReason.PREDICTION_EXHAUSTED, "the prediction ended without centring")
@@ -323,14 +359,34 @@ class ScanMachine(abc.ABC):
         if self._hold_pose is None:
             self._hold_pose = self._target if self._target is not None else probe
         c = self.machine_config
+        imbalance = self._confidence.edge_imbalance
+        side = quality.lost_side if abs(imbalance) <= c.align_deadband else (-1 if imbalance > 0 else 1)
         # a rotation by +theta about probe y lifts the +x end: a lost right side (+1) needs -theta
-        self._tilt = float(np.clip(self._tilt - quality.lost_side * c.restore_tilt_rate_radps * dt,
+        self._tilt = float(np.clip(self._tilt - side * c.restore_tilt_rate_radps * dt,
                                    -c.max_restore_tilt_rad, c.max_restore_tilt_rad))
         hold = self._hold_pose
         tilt = Rotation.from_rotvec([0.0, self._tilt, 0.0]).as_matrix()
         self._target = self._limited(Pose(hold.position, hold.rotation @ tilt), probe, dt)
         self.detail = f"restoring contact: {quality.detail}"
         self._diagnostics["restore_tilt_rad"] = self._tilt
+
+    def _keep_contact(self, dt: float, confidence: Confidence) -> None:
+        """Good image: roll an uncoupled edge of the face back onto the skin (module docstring)."""
+        c = self.machine_config
+        imbalance = confidence.edge_imbalance
+        self._diagnostics["edge_imbalance"] = imbalance
+        if abs(imbalance) <= c.align_deadband:
+            return
+        rate = float(np.clip(c.align_gain_radps * imbalance, -c.restore_tilt_rate_radps, c.restore_tilt_rate_radps))
+        self._tilt = float(np.clip(self._tilt + rate * dt, -c.max_restore_tilt_rad, c.max_restore_tilt_rad))
+        self._diagnostics["restore_tilt_rad"] = self._tilt
+
+    @staticmethod
+    def _untilted(pose: Pose, tilt: float) -> Pose:
+        """A probe pose with a tilt (rad) about its y axis taken out (the frame methods plan in)."""
+        if tilt == 0.0:
+            return pose
+        return Pose(pose.position, pose.rotation @ Rotation.from_rotvec([0.0, -tilt, 0.0]).as_matrix())
 
     def _tilted(self, pose: Pose) -> Pose:
         """A planned pose with the restoring tilt kept (about its own y axis)."""

@@ -14,8 +14,8 @@ No learning. It alternates two moves in the current probe frame:
   the servo steps, measures or goes back from a rejected step.
 
 Centred when the elevation step has shrunk below ``min_step_m`` and the lateral offset is within
-tolerance. The target keeps the probe's current orientation (the controller's compliance lets the
-contact settle the tilt). A step that cannot improve is the servo's 'prediction exhausted':
+tolerance. The target keeps the probe's current orientation in the machine's untilted frame (the
+machine rolls the face to keep both edges of the array on the skin, `scan_machine`). A step that cannot improve is the servo's 'prediction exhausted':
 ``max_cycles`` climbs without convergence.
 """
 from __future__ import annotations
