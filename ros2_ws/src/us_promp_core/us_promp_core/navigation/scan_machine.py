@@ -170,7 +170,7 @@ class MachineConfig:
     max_angular_speed_radps: float = 0.2
     max_lead_m: float = 0.005
     restore_tilt_rate_radps: float = math.radians(4.0)
-    max_restore_tilt_rad: float = math.radians(15.0)
+    max_restore_tilt_rad: float = math.radians(25.0)
     align_gain_radps: float = math.radians(20.0)
     align_deadband: float = 0.02
     centred_max_imbalance: float = 0.05
