@@ -39,11 +39,24 @@ from usscan.scan.closed_loop import expert_training_set, fit_models  # noqa: E40
 from usscan.scan.graph import graph_specs  # noqa: E402
 from usscan.scan.session import ScanSession  # noqa: E402
 
-from us_promp_core.navigator_node import FEATURE_LABELS, MOMENT_LABELS, SPECS  # noqa: E402
+from us_promp_core.navigator_node import FEATURE_LABELS, MOMENT_LABELS, SPECS, confidence_from_msg  # noqa: E402
 
 CONFIG = os.path.join(os.path.dirname(__file__), "..", "ros2_ws", "src", "us_promp_core", "config", "navigator.yaml")
 WATCHDOG_S = 0.2  # the admittance's target_timeout_s
 START = Pose.from_quaternion((0.5, 0.0, 0.2), (1.0, 0.0, 0.0, 0.0))  # probe pointing down
+
+
+def test_the_confidence_message_is_read_by_label_with_the_contact_optional():
+    five = labelled_array(("uncoupled_right", "moment", "moment_normalised", "mean_confidence", "uncoupled_left"),
+                          [0.25, 1e8, 0.1, 0.5, 0.0])
+    c = confidence_from_msg(five, 3.0)
+    assert (c.stamp_s, c.moment_normalised, c.mean_confidence) == (3.0, pytest.approx(0.1), 0.5)
+    assert (c.uncoupled_left, c.uncoupled_right) == (0.0, 0.25) and c.edge_imbalance == -0.25
+    old = confidence_from_msg(labelled_array(MOMENT_LABELS, [1e8, 0.1, 0.5]), 1.0)  # a bag of before
+    assert (old.uncoupled_left, old.uncoupled_right) == (0.0, 0.0)
+    for bad, match in (([1e8, 0.1, 0.5, 1.5, 0.0], "outside"), ([1e8, 0.1, 0.5, float("nan"), 0.0], "non-finite")):
+        with pytest.raises(ValueError, match=match):
+            confidence_from_msg(labelled_array(MOMENT_LABELS + ("uncoupled_left", "uncoupled_right"), bad), 0.0)
 
 
 def test_config_matches_the_specs():

@@ -123,10 +123,20 @@ def labelled_values(msg: Float32MultiArray, names: Sequence[str]) -> list[float]
     return values
 
 
-def _has_labels(msg: Float32MultiArray, names: Sequence[str]) -> bool:
-    """True when the array's layout label names all of ``names``."""
+def confidence_from_msg(msg: Float32MultiArray, stamp_s: float) -> Confidence:
+    """The core's `Confidence` of a /us/confidence_moment message, stamped ``stamp_s``.
+
+    The contact labels are optional (older publishers and bags lack them: no edge lost).
+
+    Raises:
+        ValueError: a missing moment label, non-finite values, or an uncoupled share outside [0, 1].
+    """
+    _, normalised, mean = labelled_values(msg, MOMENT_LABELS)
     label = msg.layout.dim[0].label if msg.layout.dim else ""
-    return all(n in label.split(",") for n in names)
+    left, right = labelled_values(msg, CONTACT_LABELS) if set(CONTACT_LABELS) <= set(label.split(",")) else (0.0, 0.0)
+    if not (0.0 <= left <= 1.0 and 0.0 <= right <= 1.0):
+        raise ValueError(f"uncoupled shares {left}, {right} outside [0, 1]")
+    return Confidence(stamp_s, normalised, mean, left, right)
 
 
 def make_core(values: dict[str, Any]) -> ScanMachine:
@@ -253,17 +263,14 @@ class NavigatorNode(Node):
 
     def _on_confidence(self, msg: Float32MultiArray) -> None:
         try:
-            _, normalised, mean = labelled_values(msg, MOMENT_LABELS)
-            left, right = labelled_values(msg, CONTACT_LABELS) if _has_labels(msg, CONTACT_LABELS) else (0.0, 0.0)
-            if not (0.0 <= left <= 1.0 and 0.0 <= right <= 1.0):
-                raise ValueError(f"uncoupled shares {left}, {right} outside [0, 1]")
+            confidence = confidence_from_msg(msg, math.nan if self._lockstep else self._now())
         except ValueError as exc:
             self._error(f"ignored /us/confidence_moment: {exc}")
             return
         if self._lockstep:
-            self._pending_confidence = Confidence(math.nan, normalised, mean, left, right)
+            self._pending_confidence = confidence
             return
-        self.core.observe_confidence(Confidence(self._now(), normalised, mean, left, right))
+        self.core.observe_confidence(confidence)
 
     def _on_frame_done(self, msg: Header) -> None:
         """Lockstep: decide on an image once every input node is done with it, then say so."""
