@@ -67,3 +67,25 @@ def test_the_target_keeps_the_probes_beam_and_takes_the_predicted_roll(model):
 def test_the_predicted_rotation_as_is_commands_a_tilt(model):
     probe, target = follow(model, NavigatorConfig(explore_elevation=False, beam_from_probe=False))
     assert tilt_between(probe, target) > 0.03
+
+
+def test_a_seroma_seen_only_at_the_excursion_is_closed_on_from_there(model):
+    """Far out of the start plane (+y), the seroma shows only at the +y excursion; following sees nothing."""
+    navigator = PrompNavigator(model, NavigatorConfig())
+    probe = Pose(np.zeros(3), np.eye(3))
+    navigator.observe_probe(ProbeState(0.0, probe))
+    assert navigator.start(0.0) is None
+    stages = []
+    for k in range(300):
+        t = k / 30.0
+        offset = probe.position[1] - 0.012  # the seroma centre 12 mm along +y, radius 11.5 mm
+        area = np.pi * max(0.0115**2 - offset**2, 0.0)
+        navigator.observe_features(Features(t, area, 0.0, 0.02, area > 0.0))
+        navigator.observe_confidence(Confidence(t, 0.04, 0.4))
+        navigator.observe_probe(ProbeState(t, probe))
+        out = navigator.step(t)
+        stages.append(out.stage)
+        assert out.state.value == "scanning", (t, out.detail)
+        probe = Pose(out.target.position, probe.rotation)  # the probe goes where it is told
+    assert "exploring" in stages and "following" in stages and stages[-1] == "closing"
+    assert probe.position[1] > 2.5e-3  # back at the excursion's side, and from there on towards the seroma

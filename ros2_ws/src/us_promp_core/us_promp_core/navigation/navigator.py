@@ -16,7 +16,10 @@ One scan (`ScanMachine` gives the states, the quality gate and the safety rules)
    image shift of the centroid equals the lateral probe motion, so a target further off would
    move the seroma towards the image edge), and the pose of the largest section seen is kept:
    once the area falls below ``area_drop`` of that largest (the image plane has passed the
-   seroma centre in elevation) or the seroma is out of sight for ``unseen_s``, following ends;
+   seroma centre in elevation) or the seroma is out of sight for ``unseen_s``, following ends
+   (closing then starts from the largest section seen while following or, when the seroma has
+   not been seen since the exploration, from the exploration's largest: a seroma far out of the
+   start plane is seen only at the excursion towards it);
 3. *settling*: once the phase reaches 1 the target is the path's end, until the probe is there
    (``arrive_tolerance_m``) or ``settle_timeout_s`` has passed;
 4. *closing* (`closing.ImageClosing`): the image finishes: lateral by the centroid, elevation by
@@ -33,7 +36,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from us_common.geometry import Pose
 
@@ -118,6 +120,8 @@ class _Scan:
     settle_since: float | None = None
     best_area: float = 0.0
     best_pose: Pose | None = None
+    explored_area: float = 0.0  # the largest section seen while exploring, and where
+    explored_pose: Pose | None = None
     unseen_since: float | None = None
     closing: ImageClosing | None = None
     closing_since: float = 0.0
@@ -179,6 +183,8 @@ class PrompNavigator(ScanMachine):
         scan.now = now
         executed = pose_to_motion(scan.start, probe)
         if scan.stage == "exploring":
+            if features.visible and features.area_m2 > scan.explored_area:
+                scan.explored_area, scan.explored_pose = features.area_m2, probe
             if new_image:
                 scan.explore_target = scan.probe.step(now, float(executed[1]),
                                                       features.area_m2 if features.visible else 0.0)
@@ -221,8 +227,10 @@ class PrompNavigator(ScanMachine):
         passed = features.visible and features.area_m2 < c.area_drop * scan.best_area
         unseen = scan.unseen_since is not None and now - scan.unseen_since >= c.unseen_s
         if passed or unseen:  # the plane passed the seroma centre, or the seroma left: close from the best image
-            return self._begin_closing(now, features, probe, scan.best_pose if scan.best_pose is not None else probe,
-                                       new_image)
+            best = scan.best_pose
+            if unseen and scan.explored_area > scan.best_area:  # nothing seen since: the exploration's best
+                best = scan.explored_pose
+            return self._begin_closing(now, features, probe, best if best is not None else probe, new_image)
         if scan.stage == "following" and tracker.phase(scan.path_t) >= 1.0:
             scan.stage, scan.settle_since = "settling", now
         if scan.stage == "settling":
@@ -238,10 +246,10 @@ class PrompNavigator(ScanMachine):
     def _beam_kept(self, probe: Pose, predicted: np.ndarray) -> np.ndarray:
         """A target rotation with the probe's beam axis and the predicted lateral axis turned into its plane.
 
-        The machine adds its kept restoring tilt to every planned target; it is taken out here so that
-        the beam of the final target is the probe's (no tilt is commanded, none accumulates).
+        ``probe`` is in the machine's untilted frame (the machine adds its tilt to every planned
+        target), so the beam of the final target is the probe's and no tilt accumulates.
         """
-        untilted = probe.rotation @ Rotation.from_rotvec([0.0, -self._tilt, 0.0]).as_matrix()
+        untilted = probe.rotation
         beam = untilted[:, 2]
         lateral = predicted[:, 0] - beam * float(predicted[:, 0] @ beam)
         norm = float(np.linalg.norm(lateral))
