@@ -1,7 +1,11 @@
 """The orchestrator resolves executables like `ros2 run`, passes --ros-args, and stops its nodes."""
 from __future__ import annotations
 
+import os
+import signal
 import stat
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -63,6 +67,29 @@ def test_graph_reports_a_dead_node_and_stops_the_rest(tmp_path, monkeypatch):
     assert codes["crasher"] == 3
     assert codes["sleeper"] != 0  # it was signalled, not left running
     assert (tmp_path / "logs" / "sleeper.log").read_text().startswith("up")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_a_terminated_cli_stops_its_graph(tmp_path, sig):
+    """`usscan launch` killed by SIGTERM / SIGHUP stops its nodes (they run in sessions of their own)."""
+    pid_file = tmp_path / "sleeper.pid"
+    prefix = _fake_prefix(tmp_path, "pkg_a", {"sleeper": f"echo $$ > {pid_file}; exec sleep 60"})
+    (tmp_path / "graph.yaml").write_text("nodes:\n  - {package: pkg_a, executable: sleeper}\n")
+    env = {**os.environ, "AMENT_PREFIX_PATH": str(prefix), "US_SCAN_NO_NETNS": "1",
+           "US_SCAN_RUN_DIR": str(tmp_path / "run")}
+    cli = subprocess.Popen([sys.executable, "-m", "usscan", "launch", str(tmp_path / "graph.yaml"),
+                            "--log-dir", str(tmp_path / "logs"), "--name", f"term{os.getpid()}"],
+                           env=env, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 30
+    while not (pid_file.exists() and pid_file.read_text().strip()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    node_pid = int(pid_file.read_text())
+    cli.send_signal(sig)
+    _, err = cli.communicate(timeout=30)
+    assert cli.returncode == 128 + sig, err
+    assert f"stopping ({signal.Signals(sig).name})" in err
+    with pytest.raises(ProcessLookupError):
+        os.kill(node_pid, 0)
 
 
 def test_graph_file_errors_name_the_entry(tmp_path):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 from dataclasses import dataclass
 from typing import Any, Literal, Sequence
@@ -120,6 +121,20 @@ def namespace_prefix(mode: NetnsMode, graph_name: str | None = None) -> list[str
     return [] if in_private_netns() else [str(isolated_script())]
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP: unwinds like Ctrl-C, so that every running graph is stopped (its node
+    processes run in sessions of their own and would otherwise be left behind) and an evaluation
+    writes the trials done so far."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_terminated(signum: int, _frame: object) -> None:
+    raise Terminated(signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run ``usscan`` with ``argv`` (default ``sys.argv[1:]``), re-executing in the private network
     namespace first when the sub-command needs one.
@@ -129,8 +144,10 @@ def main(argv: list[str] | None = None) -> int:
 
     Returns:
         The exit code: the sub-command's, 2 for no command or a ValueError / FileNotFoundError (the
-        message printed), 130 on Ctrl-C.
+        message printed), 130 on Ctrl-C, 128 + N on signal N (SIGTERM, SIGHUP).
     """
+    for signum in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, _raise_terminated)
     argv = list(sys.argv[1:] if argv is None else argv)
     reexecuted = os.environ.pop(_REEXEC_MARK, None) is not None
     parser = build_parser()
@@ -149,6 +166,9 @@ def main(argv: list[str] | None = None) -> int:
                 os.environ[_REEXEC_MARK] = "1"
                 os.execv(prefix[0], [*prefix, sys.executable, "-m", "usscan", *argv])
         return int(args.func(args) or 0)
+    except Terminated as exc:
+        print(f"terminated ({exc})", file=sys.stderr)
+        return 128 + exc.signum
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -203,9 +203,9 @@ def run(args: argparse.Namespace) -> int:
     except (NodeDied, GraphError) as exc:
         print(f"usscan evaluate: {exc}", file=sys.stderr)
         code = 3
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM / SIGHUP (`cli.Terminated`)
         print("usscan evaluate: interrupted; writing the trials so far", file=sys.stderr)
-        code = 130
+        code = 128 + getattr(exc, "signum", 2)
     settings["wall_s"] = time.monotonic() - started
     results = write_results(out, trials, methods, settings)
     report = write_report(out, trials, series, scenarios, methods, settings, not args.no_plots, hard_limit)

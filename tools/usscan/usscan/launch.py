@@ -31,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
         args: the parsed options (``graph``, ``--log-dir``, ``--duration`` s, ``--name``).
 
     Returns:
-        0 when stopped (Ctrl-C or after ``--duration``), 1 when a node died.
+        0 when stopped (Ctrl-C or after ``--duration``), 1 when a node died, 128 + N when signal N
+        (SIGTERM, SIGHUP) stopped it.
     """
     specs = load_graph_file(args.graph)
     graph = Graph(specs, args.log_dir)
@@ -47,6 +48,9 @@ def run(args: argparse.Namespace) -> int:
         except NodeDied as exc:
             print(f"usscan launch: {exc}", file=sys.stderr)
             return 1
-        except KeyboardInterrupt:
-            print("stopping", file=sys.stderr)
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM / SIGHUP (`cli.Terminated`: 128 + N)
+            signum = getattr(exc, "signum", None)
+            print(f"stopping ({exc})" if signum else "stopping", file=sys.stderr)
+            if signum:
+                return 128 + signum
     return 0
