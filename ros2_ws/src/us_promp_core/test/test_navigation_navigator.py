@@ -76,7 +76,7 @@ def test_a_seroma_seen_only_at_the_excursion_is_closed_on_from_there(model):
     navigator.observe_probe(ProbeState(0.0, probe))
     assert navigator.start(0.0) is None
     stages = []
-    for k in range(300):
+    for k in range(600):
         t = k / 30.0
         offset = probe.position[1] - 0.012  # the seroma centre 12 mm along +y, radius 11.5 mm
         area = np.pi * max(0.0115**2 - offset**2, 0.0)
@@ -85,7 +85,9 @@ def test_a_seroma_seen_only_at_the_excursion_is_closed_on_from_there(model):
         navigator.observe_probe(ProbeState(t, probe))
         out = navigator.step(t)
         stages.append(out.stage)
-        assert out.state.value == "scanning", (t, out.detail)
+        if out.state.final:
+            break
         probe = Pose(out.target.position, probe.rotation)  # the probe goes where it is told
-    assert "exploring" in stages and "following" in stages and stages[-1] == "closing"
-    assert probe.position[1] > 2.5e-3  # back at the excursion's side, and from there on towards the seroma
+    assert out.state.value == "centred", (t, out.detail)
+    assert "exploring" in stages and "following" in stages and "closing" in stages
+    assert abs(probe.position[1] - 0.012) < 1e-3  # from the excursion's side on to the seroma centre

@@ -17,11 +17,11 @@ One scan (`ScanMachine` gives the states, the quality gate and the safety rules)
    move the seroma towards the image edge), and the pose of the largest section seen is kept:
    once the area falls below ``area_drop`` of that largest (the image plane has passed the
    seroma centre in elevation) or the seroma is out of sight for ``unseen_s``, following ends
-   (closing then starts from the largest section seen while following or, when the seroma has
-   not been seen since the exploration, from the exploration's largest: a seroma far out of the
-   start plane is seen only at the excursion towards it);
+   (closing starts from the pose of the largest section seen in the scan, exploring included: a
+   seroma far out of the start plane is seen only at the excursion towards it);
 3. *settling*: once the phase reaches 1 the target is the path's end, until the probe is there
-   (``arrive_tolerance_m``) or ``settle_timeout_s`` has passed;
+   (``arrive_tolerance_m``) or ``settle_timeout_s`` has passed; closing starts there, or from the
+   largest section seen when the one in view is below ``area_drop`` of it (or none is);
 4. *closing* (`closing.ImageClosing`): the image finishes: lateral by the centroid, elevation by
    the peak of the section area (a parabola through three measurements), from the path end, or
    from the pose of the largest section if following ended on a falling area. Centred when the
@@ -227,21 +227,29 @@ class PrompNavigator(ScanMachine):
         passed = features.visible and features.area_m2 < c.area_drop * scan.best_area
         unseen = scan.unseen_since is not None and now - scan.unseen_since >= c.unseen_s
         if passed or unseen:  # the plane passed the seroma centre, or the seroma left: close from the best image
-            best = scan.best_pose
-            if unseen and scan.explored_area > scan.best_area:  # nothing seen since: the exploration's best
-                best = scan.explored_pose
-            return self._begin_closing(now, features, probe, best if best is not None else probe, new_image)
+            return self._begin_closing(now, features, probe, self._closing_base(features, probe), new_image)
         if scan.stage == "following" and tracker.phase(scan.path_t) >= 1.0:
             scan.stage, scan.settle_since = "settling", now
         if scan.stage == "settling":
             arrived = float(np.linalg.norm(scan.motion[-1, :2] - executed[:2])) < c.arrive_tolerance_m
             if arrived or now - scan.settle_since > c.settle_timeout_s:
-                return self._begin_closing(now, features, probe, probe, new_image)
+                return self._begin_closing(now, features, probe, self._closing_base(features, probe), new_image)
         goal = self._guarded(self._predicted_motion([tracker.phase(scan.path_t + c.lookahead_s)])[0], features, probe)
         target = motion_to_pose(scan.start, goal)
         if c.beam_from_probe:
             target = Pose(target.position, self._beam_kept(probe, target.rotation))
         return Plan(target, self._path_rows(), scan.stage, diagnostics=self._numbers())
+
+    def _closing_base(self, features: Features, probe: Pose) -> Pose:
+        """Where closing starts: the probe, unless the section in view is below ``area_drop`` of the
+        largest seen in this scan (exploring included; none in view counts 0): then that one's pose."""
+        scan = self._scan
+        area, pose = max((scan.best_area, scan.best_pose), (scan.explored_area, scan.explored_pose),
+                         key=lambda seen: seen[0])
+        current = features.area_m2 if features.visible else 0.0
+        if pose is None or current >= self.config.area_drop * area:
+            return probe
+        return pose
 
     def _beam_kept(self, probe: Pose, predicted: np.ndarray) -> np.ndarray:
         """A target rotation with the probe's beam axis and the predicted lateral axis turned into its plane.
