@@ -69,9 +69,10 @@ def test_graph_reports_a_dead_node_and_stops_the_rest(tmp_path, monkeypatch):
     assert (tmp_path / "logs" / "sleeper.log").read_text().startswith("up")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
 def test_a_terminated_cli_stops_its_graph(tmp_path, sig):
-    """`usscan launch` killed by SIGTERM / SIGHUP stops its nodes (they run in sessions of their own)."""
+    """`usscan launch` stopped by SIGTERM / SIGHUP / SIGINT stops its nodes (they run in sessions of their
+    own), also when started as a background job (SIGINT ignored, as a shell leaves it)."""
     pid_file = tmp_path / "sleeper.pid"
     prefix = _fake_prefix(tmp_path, "pkg_a", {"sleeper": f"echo $$ > {pid_file}; exec sleep 60"})
     (tmp_path / "graph.yaml").write_text("nodes:\n  - {package: pkg_a, executable: sleeper}\n")
@@ -79,15 +80,19 @@ def test_a_terminated_cli_stops_its_graph(tmp_path, sig):
            "US_SCAN_RUN_DIR": str(tmp_path / "run")}
     cli = subprocess.Popen([sys.executable, "-m", "usscan", "launch", str(tmp_path / "graph.yaml"),
                             "--log-dir", str(tmp_path / "logs"), "--name", f"term{os.getpid()}"],
-                           env=env, stderr=subprocess.PIPE, text=True)
+                           env=env, stderr=subprocess.PIPE, text=True,
+                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     deadline = time.monotonic() + 30
     while not (pid_file.exists() and pid_file.read_text().strip()) and time.monotonic() < deadline:
         time.sleep(0.05)
     node_pid = int(pid_file.read_text())
     cli.send_signal(sig)
     _, err = cli.communicate(timeout=30)
-    assert cli.returncode == 128 + sig, err
-    assert f"stopping ({signal.Signals(sig).name})" in err
+    if sig == signal.SIGINT:  # Ctrl-C: a normal stop
+        assert cli.returncode == 0 and "stopping" in err, err
+    else:
+        assert cli.returncode == 128 + sig, err
+        assert f"stopping ({signal.Signals(sig).name})" in err
     with pytest.raises(ProcessLookupError):
         os.kill(node_pid, 0)
 

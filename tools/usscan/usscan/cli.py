@@ -146,6 +146,9 @@ def main(argv: list[str] | None = None) -> int:
         The exit code: the sub-command's, 2 for no command or a ValueError / FileNotFoundError (the
         message printed), 130 on Ctrl-C, 128 + N on signal N (SIGTERM, SIGHUP).
     """
+    # Ctrl-C / SIGINT raise KeyboardInterrupt even when started as a background job, whose shell
+    # left SIGINT ignored: the graceful stop of a graph (and of its nodes, which inherit it) needs it
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     for signum in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(signum, _raise_terminated)
     argv = list(sys.argv[1:] if argv is None else argv)
