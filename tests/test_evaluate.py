@@ -30,6 +30,16 @@ def test_wilson_interval():
         wilson_interval(3, 2)
 
 
+def test_the_summary_figure_draws_a_perfect_score(tmp_path):
+    """30 / 30: the Wilson upper bound rounds to a hair below 1, which must not make a negative error bar."""
+    from usscan.scan.report import plot_summary
+
+    trials = [{"method": "interval", "success": True, "scenario": f"s{i:03d}", "peak_force_n": 5.0}
+              for i in range(30)]
+    plot_summary(tmp_path / "summary.png", trials, [{} for _ in trials], {}, table_one(trials, ("interval",)), 20.0)
+    assert (tmp_path / "summary.png").stat().st_size > 10_000
+
+
 def test_table_one_groups_the_first_trials_per_method():
     trials = [{"method": m, "success": i % 3 != 0} for i in range(15) for m in ("interval", "servo")]
     rows = table_one(trials, ("interval", "servo"))

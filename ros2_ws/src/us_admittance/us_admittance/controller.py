@@ -102,21 +102,16 @@ class AdmittanceController:
         self.params = params
         p = params
         self.dt = p.dt
-        self.law = AdmittanceLaw(self.dt)
-        self.wrench = WrenchProcessor(p.tool_mass_kg, np.array(p.tool_com_m), p.filter_time_constant_s, self.dt)
         self.ik = DifferentialIk(kinematics.lower_limits, kinematics.upper_limits,
                                  kinematics.velocity_limits * p.joint_velocity_scale, damping=p.ik_damping,
                                  margin_rad=p.joint_limit_margin_rad, posture=np.array(p.posture),
                                  posture_gain=p.posture_gain)
-        self.limiter = TwistLimiter(p.max_linear_velocity_mps, p.max_angular_velocity_radps,
-                                    p.max_linear_acceleration_mps2, p.max_angular_acceleration_radps2, self.dt)
         self.workspace = Workspace(tuple(p.workspace_center_xy_m), p.workspace_radius_m, p.workspace_z_min_m,
                                    p.workspace_z_max_m, p.workspace_max_tilt_rad)
         self.joint_watchdog = Watchdog(p.joint_state_timeout_s)
         self.wrench_watchdog = Watchdog(p.wrench_timeout_s)
         self.target_watchdog = Watchdog(p.target_timeout_s)
         self.faults = FaultLatch()
-        self.force_setpoint = ForceSetpoint(p.force_ramp_n_per_s)
         self.mode = Mode(p.mode)
         self.desired_force_n = p.desired_force_n
         # no deadband on the force-regulated probe axis: there it would become a steady force error
@@ -125,7 +120,6 @@ class AdmittanceController:
         self._selected = np.array(p.selected_axes, dtype=bool)
         self._mass = np.array(p.mass)
         self._gains = {}  # mode -> (stiffness, damping), probe frame
-        self._gains_mode: Mode | None = None  # the mode whose gains the law holds
         for mode in Mode:
             k = np.array(p.hand_guiding_stiffness if mode is Mode.HAND_GUIDING else p.stiffness)
             self._gains[mode] = (k, damping_from_ratio(self._mass, k, np.array(p.damping_ratio),
@@ -133,17 +127,9 @@ class AdmittanceController:
         self._q: np.ndarray | None = None
         self._raw_wrench: np.ndarray | None = None
         self._target: Pose | None = None
-        self._reference: Pose | None = None
-        self._retraction: Retraction | None = None
-        self._previous_twist = np.zeros(6)  # world-aligned, last command
-        self._filtered = np.full(6, np.nan)
-        self._force_norm = float("nan")
         self._activated_once = False
-        self._needs_activation = True
-        self._tare_pending = p.tare_on_activation
-        self._tare_samples: list[np.ndarray] = []
-        self._capture_reference = True
         self._last_now: float | None = None
+        self._fresh_state()
         self.rejected = {"joint_states": 0, "wrench": 0, "target": 0}
         self.note = ""
 
@@ -254,13 +240,35 @@ class AdmittanceController:
         self.params = self.params.with_values(desired_force_n=float(force_n))
         self.desired_force_n = self.params.desired_force_n
 
-    def reset(self) -> None:
-        """Clear a latched fault and re-activate (tare if configured, then hold the current pose)."""
-        self.faults.reset()
-        self._retraction = None
+    def _fresh_state(self) -> None:
+        """The law, the F/T filter and tare, the twist limiter, the force ramp and the reference as
+        built: nothing of what ran before (activation then holds the current pose)."""
+        p = self.params
+        self.law = AdmittanceLaw(self.dt)
+        self.wrench = WrenchProcessor(p.tool_mass_kg, np.array(p.tool_com_m), p.filter_time_constant_s, self.dt)
+        self.limiter = TwistLimiter(p.max_linear_velocity_mps, p.max_angular_velocity_radps,
+                                    p.max_linear_acceleration_mps2, p.max_angular_acceleration_radps2, self.dt)
+        self.force_setpoint = ForceSetpoint(p.force_ramp_n_per_s)
+        self._gains_mode: Mode | None = None  # the mode whose gains the law holds
+        self._reference: Pose | None = None
+        self._retraction: Retraction | None = None
+        self._previous_twist = np.zeros(6)  # world-aligned, last command
+        self._filtered = np.full(6, np.nan)
+        self._force_norm = float("nan")
         self._needs_activation = True
-        self._tare_pending = self.params.tare_on_activation
-        self._tare_samples = []
+        self._tare_pending = p.tare_on_activation
+        self._tare_samples: list[np.ndarray] = []
+        self._capture_reference = True
+
+    def reset(self) -> None:
+        """Clear a latched fault and start over (tare if configured, then hold the current pose).
+
+        The filters, the tare, the law's velocity and the limits' memory start as built, with the
+        current parameters, mode and inputs, so that what follows a reset does not depend on what
+        ran before it (a scan after a simulator reset repeats exactly).
+        """
+        self.faults.reset()
+        self._fresh_state()
         self.note = "reset"
 
     # ---------------------------------------------------------------- cycle

@@ -115,7 +115,9 @@ def plot_summary(path: Path, trials: Sequence[dict], series: Sequence[dict], sce
         rate = row.all.rate
         bars.bar(i, 100 * rate if math.isfinite(rate) else 0, color=COLOURS.get(row.method, "0.5"))
         if row.all.trials:
-            bars.errorbar(i, 100 * rate, yerr=[[100 * (rate - low)], [100 * (high - rate)]], color="k", capsize=4)
+            # the Wilson bound of n / n is 1 up to rounding, which may put it a hair below the rate
+            below, above = max(rate - low, 0.0), max(high - rate, 0.0)
+            bars.errorbar(i, 100 * rate, yerr=[[100 * below], [100 * above]], color="k", capsize=4)
     bars.set_xticks(range(len(rows)), [r.method for r in rows])
     bars.set(ylabel="success (%)", ylim=(0, 105), title="success rate (95 % Wilson interval)")
     for trial, s in zip(trials, series):
