@@ -264,8 +264,8 @@ class AdmittanceController:
         """Clear a latched fault and start over (tare if configured, then hold the current pose).
 
         The filters, the tare, the law's velocity and the limits' memory start as built, with the
-        current parameters, mode and inputs, so that what follows a reset does not depend on what
-        ran before it (a scan after a simulator reset repeats exactly).
+        current parameters, mode and inputs, so that what follows a reset does not carry the
+        filter and tare state of what ran before it (docs/admittance.md).
         """
         self.faults.reset()
         self._fresh_state()
