@@ -329,13 +329,13 @@ class ScanMachine(abc.ABC):
         elif now - self._last_visible_s > self.machine_config.lost_s and self._may_lose_sight():
             self._finish(ScanState.FAILED, FailReason.LOST, f"seroma out of sight for {self.machine_config.lost_s} s")
             return
-        plan = self._plan(now, dt, f, self._untilted(p.pose, applied_tilt), new_image)
+        plan = self._plan(now, dt, f, self._tilted(p.pose, -applied_tilt), new_image)  # in the untilted frame
         if new_image:
             self._used_stamp = f.stamp_s
             self._diagnostics["latency_s"] = now - f.stamp_s
         self._last_plan = plan
         self._diagnostics.update(plan.diagnostics)
-        self._target = self._limited(self._tilted(plan.target), p.pose, dt)
+        self._target = self._limited(self._tilted(plan.target, self._tilt), p.pose, dt)
         self.detail = plan.stage
         if plan.done and abs(c.edge_imbalance) > self.machine_config.centred_max_imbalance:
             self.detail = f"{plan.stage}: keeping contact before centring (edge imbalance {c.edge_imbalance:+.2f})"
@@ -365,8 +365,7 @@ class ScanMachine(abc.ABC):
         self._tilt = float(np.clip(self._tilt - side * c.restore_tilt_rate_radps * dt,
                                    -c.max_restore_tilt_rad, c.max_restore_tilt_rad))
         hold = self._hold_pose
-        tilt = Rotation.from_rotvec([0.0, self._tilt, 0.0]).as_matrix()
-        self._target = self._limited(Pose(hold.position, hold.rotation @ tilt), probe, dt)
+        self._target = self._limited(self._tilted(hold, self._tilt), probe, dt)
         self.detail = f"restoring contact: {quality.detail}"
         self._diagnostics["restore_tilt_rad"] = self._tilt
 
@@ -382,17 +381,11 @@ class ScanMachine(abc.ABC):
         self._diagnostics["restore_tilt_rad"] = self._tilt
 
     @staticmethod
-    def _untilted(pose: Pose, tilt: float) -> Pose:
-        """A probe pose with a tilt (rad) about its y axis taken out (the frame methods plan in)."""
+    def _tilted(pose: Pose, tilt: float) -> Pose:
+        """``pose`` turned by ``tilt`` (rad) about its own y axis (negative: a tilt taken out)."""
         if tilt == 0.0:
             return pose
-        return Pose(pose.position, pose.rotation @ Rotation.from_rotvec([0.0, -tilt, 0.0]).as_matrix())
-
-    def _tilted(self, pose: Pose) -> Pose:
-        """A planned pose with the restoring tilt kept (about its own y axis)."""
-        if self._tilt == 0.0:
-            return pose
-        return Pose(pose.position, pose.rotation @ Rotation.from_rotvec([0.0, self._tilt, 0.0]).as_matrix())
+        return Pose(pose.position, pose.rotation @ Rotation.from_rotvec([0.0, tilt, 0.0]).as_matrix())
 
     def _limited(self, goal: Pose, probe: Pose, dt: float) -> Pose:
         """``goal`` reached from the last target at the speed limits, within max_lead of the probe."""
