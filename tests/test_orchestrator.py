@@ -53,6 +53,26 @@ def test_command_line_carries_ros_args(tmp_path, monkeypatch):
         NodeSpec("pkg_a", "node_a", params_files=["config/missing.yaml"]).command()
 
 
+def test_a_niced_node_runs_at_a_lower_cpu_priority(tmp_path, monkeypatch):
+    prefix = _fake_prefix(tmp_path, "pkg_a", {"prio": "cut -d' ' -f19 /proc/$$/stat; exec sleep 60"})
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(prefix))
+    graph = Graph([NodeSpec("pkg_a", "prio", nice=7)], tmp_path / "logs")
+    with graph:
+        log = tmp_path / "logs" / "prio.log"
+        deadline = time.monotonic() + 10
+        while not log.read_text().strip() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert int(log.read_text().split()[0]) == os.getpriority(os.PRIO_PROCESS, 0) + 7
+        node = graph.nodes[0].process
+    assert node.poll() is not None  # nice execs the node: stopping it stops the node itself
+    for bad in (-1, 20, 2.5, True):
+        with pytest.raises(ValueError, match="nice"):
+            NodeSpec("pkg_a", "prio", nice=bad)
+    graph_file = tmp_path / "g.yaml"
+    graph_file.write_text("nodes:\n  - {package: pkg_a, executable: prio, nice: 5}\n")
+    assert load_graph_file(graph_file)[0].nice == 5
+
+
 def test_graph_reports_a_dead_node_and_stops_the_rest(tmp_path, monkeypatch):
     prefix = _fake_prefix(tmp_path, "pkg_a", {"sleeper": "echo up; exec sleep 60", "crasher": "echo boom; exit 3"})
     monkeypatch.setenv("AMENT_PREFIX_PATH", str(prefix))

@@ -4,7 +4,7 @@ Models: fitted in memory on kinematic-expert demonstrations with the dataset's e
 (`usscan.scan.closed_loop.expert_training_set`), saved as ``usscan train`` names them. The servo is
 run twice on the same placement, once with the sim capped at 3 x real time (the graph's answers are
 the bottleneck) and once at 0.5 x (the answers are quick): in the sim's lockstep both must give the
-same scan, to the image; the interval iProMP must run to an outcome with the force limit held.
+same scan, to the image and to round-off; the interval iProMP must run to an outcome with the force limit held.
 """
 from __future__ import annotations
 
@@ -58,11 +58,13 @@ def test_the_servo_scans_the_same_way_at_any_speed(workdir):
         assert 0 < trial["peak_force_n"] < 20 and trial["path_length_mm"] > 1
     first, second = (trial for _, trial in outcomes)
     assert (first["success"], first["reason"]) == (second["success"], second["reason"])
-    # nearly the same scan (each answer comes at the same sim time; what is left differs by floating
-    # point: the controller's filters carry a trace of the graph's start-up into the placement)
-    assert first["duration_s"] == pytest.approx(second["duration_s"], abs=0.5)
+    # the same scan: each answer acts at the same sim time, the placement starts at the same sim time
+    # with the control loop done and reset, so the decisions and the final image are the same (same
+    # machine, same libraries: equal to round-off). The path and the peak force are left out: the
+    # session computes them from the /probe/pose and /ft/wrench samples it happened to receive.
+    assert first["duration_s"] == pytest.approx(second["duration_s"], abs=1e-9)
     for key in ("final_lateral_mm", "final_elevation_mm"):
-        assert first[key] == pytest.approx(second[key], abs=1.0), key
+        assert first[key] == pytest.approx(second[key], abs=1e-6), key
 
 
 @pytest.mark.ros

@@ -3,7 +3,10 @@
 There is no ``ros2 launch`` on these machines. A graph is a list of `NodeSpec`; each executable is
 found under the ament index exactly as ``ros2 run`` finds it (``<prefix>/lib/<package>/<exe>`` for
 each prefix in ``AMENT_PREFIX_PATH``) and started with ``--ros-args`` (node name, parameter files,
-parameter overrides, remappings). Output of each node goes to ``<log_dir>/<name>.log``.
+parameter overrides, remappings). Output of each node goes to ``<log_dir>/<name>.log``. A node's
+``nice`` (0-19) lowers its CPU priority (``nice -n``): the robot graphs start perception with 10, so
+that on a loaded machine the control loop (sim, controller, clinician) keeps its rate and perception,
+which drops frames by design, takes what is left.
 
 Stopping sends SIGINT (rclpy's clean shutdown), then SIGTERM, then SIGKILL after grace periods.
 A node that exits on its own is reported by `Graph.poll` / `Graph.check`, which raise
@@ -18,6 +21,7 @@ Graph files (``usscan launch FILE``) are YAML:
         params_files: [config/sim.yaml] # relative to the package share dir, or absolute
         parameters: {use_sim_time: false}
         remappings: {/us/image: /us/image_raw}
+        nice: 0                        # optional, 0-19
 """
 from __future__ import annotations
 
@@ -28,6 +32,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
+
+from us_common.parameters import check_parameter_file
+from us_common.text_file import read_text
 
 
 class NodeDied(RuntimeError):
@@ -104,6 +111,11 @@ class NodeSpec:
     parameters: dict[str, Any] = field(default_factory=dict)
     remappings: dict[str, str] = field(default_factory=dict)
     arguments: list[str] = field(default_factory=list)
+    nice: int = 0  # CPU priority offset (0-19; higher = lower priority)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.nice, bool) or not isinstance(self.nice, int) or not 0 <= self.nice <= 19:
+            raise ValueError(f"node '{self.label}': nice must be an integer in [0, 19], got {self.nice!r}")
 
     @property
     def label(self) -> str:
@@ -113,6 +125,8 @@ class NodeSpec:
     def command(self, prefixes: Sequence[str] | None = None) -> list[str]:
         """The full command line (executable + --ros-args ...)."""
         cmd = [str(find_executable(self.package, self.executable, prefixes)), *self.arguments, "--ros-args"]
+        if self.nice:
+            cmd = ["nice", "-n", str(self.nice), *cmd]
         if self.name:
             cmd += ["-r", f"__node:={self.name}"]
         for params_file in self.params_files:
@@ -121,6 +135,10 @@ class NodeSpec:
                 path = package_share(self.package, prefixes) / path
             if not path.is_file():
                 raise FileNotFoundError(f"node '{self.label}': parameter file {path} not found")
+            try:  # rcl would fail inside the node; say it before any node starts
+                check_parameter_file(path)
+            except ValueError as exc:
+                raise ValueError(f"node '{self.label}': {exc}") from None
             cmd += ["--params-file", str(path)]
         for key, value in self.parameters.items():
             cmd += ["-p", f"{key}:={_param_literal(value)}"]
@@ -134,7 +152,7 @@ class NodeSpec:
 
         Args:
             obj: the entry (package, executable and optional name, params_files, parameters,
-                remappings, arguments).
+                remappings, arguments, nice).
             where: names the entry in error messages.
 
         Returns:
@@ -145,7 +163,8 @@ class NodeSpec:
         """
         if not isinstance(obj, Mapping):
             raise ValueError(f"{where}: must be a mapping")
-        unknown = set(obj) - {"package", "executable", "name", "params_files", "parameters", "remappings", "arguments"}
+        unknown = set(obj) - {"package", "executable", "name", "params_files", "parameters", "remappings", "arguments",
+                              "nice"}
         if unknown:
             raise ValueError(f"{where}: unknown keys {sorted(unknown)}")
         for key in ("package", "executable"):
@@ -155,6 +174,7 @@ class NodeSpec:
             package=obj["package"], executable=obj["executable"], name=obj.get("name"),
             params_files=list(obj.get("params_files", [])), parameters=dict(obj.get("parameters", {})),
             remappings=dict(obj.get("remappings", {})), arguments=[str(a) for a in obj.get("arguments", [])],
+            nice=obj.get("nice", 0),
         )
 
 
@@ -164,9 +184,9 @@ def load_graph_file(path: str | os.PathLike) -> list[NodeSpec]:
 
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.safe_load(read_text(path, "graph file"))
     except yaml.YAMLError as exc:
-        raise ValueError(f"{path}: not valid YAML ({exc})") from None
+        raise ValueError(f"{path}: not valid YAML ({' '.join(str(exc).split())})") from None
     if not isinstance(doc, Mapping) or not isinstance(doc.get("nodes"), list) or not doc["nodes"]:
         raise ValueError(f"{path}: expected a mapping with a non-empty 'nodes' list")
     specs = [NodeSpec.from_mapping(obj, f"{path}: nodes[{i}]") for i, obj in enumerate(doc["nodes"])]

@@ -169,16 +169,35 @@ def read_parameter_file(path: str | Path, node: str = "/**") -> dict[str, Any]:
         {dotted name: value}.
 
     Raises:
-        ValueError: the file has no ``ros__parameters`` for ``node``.
+        ValueError: not a readable YAML file (`check_parameter_file`), or no ``ros__parameters`` for ``node``.
+    """
+    doc = check_parameter_file(path)
+    if node not in doc:
+        raise ValueError(f"{path}: no '{node}: ros__parameters' section")
+    return flatten_parameters(doc[node]["ros__parameters"])
+
+
+def check_parameter_file(path: str | Path) -> dict[str, Any]:
+    """The document of a ROS parameter file, checked as rcl will read it: ``{node: {ros__parameters: {...}}}``.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not UTF-8 text, not valid YAML, or not that shape (naming the file and the problem).
     """
     import yaml
 
-    doc = yaml.safe_load(Path(path).read_text())
+    from .text_file import read_text
+
     try:
-        tree = doc[node]["ros__parameters"]
-    except (TypeError, KeyError):
-        raise ValueError(f"{path}: no '{node}: ros__parameters' section") from None
-    return flatten_parameters(tree)
+        doc = yaml.safe_load(read_text(path, "parameter file"))
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: not valid YAML ({' '.join(str(exc).split())})") from None
+    if not isinstance(doc, dict) or not doc:
+        raise ValueError(f"{path}: no '<node>: ros__parameters' section (empty, or not a mapping)")
+    for node, section in doc.items():
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+            raise ValueError(f"{path}: '{node}' has no 'ros__parameters' mapping")
+    return doc
 
 
 def _same_type(a: Any, b: Any) -> bool:

@@ -129,8 +129,10 @@ def load_weights(path: str | os.PathLike, device: str = "cpu") -> tuple[torch.nn
         raise FileNotFoundError(f"U-Net weights not found: {path}")
     try:
         blob = torch.load(str(path), map_location=device, weights_only=True)
-    except Exception as exc:  # torch raises several types for a corrupt / foreign file
-        raise ValueError(f"{path}: not a readable weights file ({exc})") from None
+    except Exception as exc:  # torch raises several types, with pages of advice, for a corrupt / foreign file
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
+        raise ValueError(f"{path}: not a readable weights file (empty, truncated, corrupted or not a torch "
+                         f"archive: {first})") from None
     if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
         raise ValueError(f"{path}: not a seroma U-Net weights file (expected format {WEIGHTS_FORMAT!r})")
     config = UNetConfig.from_json(blob.get("config"), str(path))

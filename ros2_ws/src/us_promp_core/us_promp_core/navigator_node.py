@@ -320,7 +320,9 @@ class NavigatorNode(Node):
 
     # ------------------------------------------------------------------ services
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        now = self._now()
+        # lockstep: a scan starts at the image last decided on (decisions happen at image times; the
+        # node's /clock may lag the sim by a few samples when the start comes)
+        now = self._frame_ns * 1e-9 if self._lockstep and self._frame_ns >= 0 else self._now()
         why = self.core.start(now)
         if why is not None:
             response.success, response.message = False, f"not started: {why}"

@@ -13,6 +13,7 @@
       frame_consumers: "navigator"    # comma-separated names whose /sim/frame_done each image waits for
       timeout_s: 1.0                  # wall s before a silent participant is no longer waited for
     pause_at_s: -1.0                  # dynamic; hold still at this time since the last reset (-1 = never)
+    reset_clock_grid_s: 0.0           # > 0: each reset starts the clock at the next multiple of this
     command_timeout_s: 0.1            # stale /velocity_controller/commands -> zero joint velocity
     hand_wrench_timeout_s: 0.1        # stale /sim/hand_wrench -> the hand lets go
     scenario_file: ""                 # dynamic, read at start and on ~/reset; "" = draw with seed

@@ -136,6 +136,31 @@ def test_the_pace_follows_the_lag(plan):
         assert command.progress * plan.path.duration_s == pytest.approx(pace * 25 * DT, abs=1e-3), lag
 
 
+def test_a_probe_stuck_far_behind_is_pushed_harder_and_one_that_moves_is_waited_for(plan):
+    params = HandParams()
+    hi = params.slow_down_error_m[1]
+    lag = 1.3 * hi  # K e alone: 2.7 N, below the gel's static friction at 5 N
+    clinician, t = guiding(plan, params)
+    reference = clinician.reference_pose(0.0)
+    stuck = pressed(slid(plan, reference, lag))
+    first = clinician.step(t + DT, stuck, READY)
+    for k in range(2, 100):
+        command = clinician.step(t + k * DT, stuck, READY)
+    assert np.linalg.norm(first.force_n) == pytest.approx(params.stiffness_n_per_m * lag, rel=0.02)
+    assert np.linalg.norm(command.force_n) > np.linalg.norm(first.force_n) + 1.0  # the integral grows
+    assert command.progress == 0.0  # and the path waits
+
+    clinician, t = guiding(plan, params)
+    x, y = reference.rotation[:, 0], reference.rotation[:, 1]
+    omega = 5.0  # rad/s: circling the reference at the same lag, 9 mm/s: moving, only behind
+    forces = []
+    for k in range(1, 100):
+        angle = omega * k * DT
+        probe = pressed(slid(plan, reference, lag, math.cos(angle) * x + math.sin(angle) * y))
+        forces.append(np.linalg.norm(clinician.step(t + k * DT, probe, READY).force_n))
+    np.testing.assert_allclose(forces[20:], params.stiffness_n_per_m * lag, rtol=0.02)  # no harder push
+
+
 def test_a_long_period_advances_the_path_by_the_longest_period_only(plan):
     params = HandParams()
     clinician, t = guiding(plan, params)

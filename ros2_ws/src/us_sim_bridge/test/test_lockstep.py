@@ -32,6 +32,17 @@ def test_the_command_for_a_state_ends_the_wait_and_is_taken_once():
     assert lockstep.take_command(16_000_000, lambda: False)[0] == (0.4,) * 7
 
 
+def test_waiting_for_an_answer_leaves_the_command_for_its_turn():
+    lockstep = Lockstep((), timeout_s=5.0)
+    lockstep.command_received(4_000_000, [0.1] * 7)
+    threading.Timer(0.05, lockstep.command_received, (8_000_000, [0.2] * 7)).start()
+    assert lockstep.wait_answer(8_000_000, lambda: False) is None  # ends once the answer to 8 ms is in
+    assert lockstep.take_command(8_000_000, lambda: False)[0] == (0.2,) * 7  # still there to take
+    silent = Lockstep((), timeout_s=1.0, clock=FakeClock())
+    line = silent.wait_answer(4_000_000, lambda: False)
+    assert line and "controller" in line and silent.absent() == ("controller",)
+
+
 def test_each_frame_consumer_must_be_done_with_the_image():
     lockstep = Lockstep(("navigator", "recorder"), timeout_s=5.0)
     lockstep.frame_done("navigator", 100)

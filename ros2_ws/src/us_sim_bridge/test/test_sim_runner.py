@@ -91,6 +91,22 @@ def test_the_clock_goes_on_across_resets():
         SimRunner(FakeWorld(unreachable=True)).reset(SCENARIO)
 
 
+def test_a_clock_grid_starts_each_placement_at_its_next_multiple():
+    world = FakeWorld()
+    r = runner(world, reset_clock_grid_s=0.1)
+    assert r.now_ns() == 0  # the first placement starts at 0
+    for steps in (10, 3):  # however long the placement before ran
+        for _ in range(steps):
+            r.step()
+        assert r.reset(SCENARIO).ns == 100_000_000
+        r = runner(FakeWorld(), reset_clock_grid_s=0.1)
+    for _ in range(50):  # ends exactly on a multiple: the next one (the clock never stands still)
+        r.step()
+    assert r.reset(SCENARIO).ns == 200_000_000
+    with pytest.raises(ValueError):
+        RunnerConfig(reset_clock_grid_s=-1.0)
+
+
 def test_outputs_follow_the_state_and_image_schedules():
     world = FakeWorld()
     r = runner(world)  # state every 2 steps, images every 10 ms = 5 steps
@@ -201,3 +217,6 @@ def test_run_holds_still_at_the_pause_time_and_goes_on_when_it_moves():
     r.set_pause_at(0.0)
     r.reset(SCENARIO)  # a reset with pause_at 0 holds at the placement's t = 0
     assert r.paused and world.step_count == 0
+    held = []  # while it holds still, `run` says so every loop
+    r.run(lambda: len(held) >= 2, outputs.append, lambda: held.append(r.now_ns()))
+    assert world.step_count == 0 and held == [r.now_ns()] * 2

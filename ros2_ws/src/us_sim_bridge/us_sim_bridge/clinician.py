@@ -13,9 +13,11 @@ The hand law (frames: ``world``; ``n`` = the beam, probe z):
   surface (the face centre projected radially onto the sphere) to the reference's, with ``P``
   removing its component along the beam. Force ``F = K e + K_i integral(e) dt``, at most
   ``max_force_n``; the integral (at most ``max_integral_force_n``, frozen while the force
-  saturates or the probe lags beyond ``slow_down_error_m[1]``, where the person waits rather than
-  pushes harder) is the person pushing harder while the probe lags: it takes up the controller's
-  damping, the gel friction and the force deadband. The hand never pushes along the beam: the
+  saturates or while the probe lags beyond ``slow_down_error_m[1]`` and still moves, where the
+  person waits rather than pushes harder) is the person pushing harder while the probe lags: it
+  takes up the controller's damping, the gel friction and the force deadband. A probe that lags
+  beyond it and stands still (below ``centred_speed_mps``) is stuck in the gel's static friction:
+  the person pushes harder then too, else ``K e`` alone could stay below the friction for good; The hand never pushes along the beam: the
   controller regulates that axis, so the contact force stays the controller's;
 - roll about the beam: ``tau = (K_r e_r + K_ir integral(e_r) dt) n`` with ``e_r`` the reference's
   rotation relative to the probe's, about the beam; at most ``max_torque_nm``;
@@ -378,7 +380,8 @@ class Clinician:
         force, saturated = _clip_norm(p.stiffness_n_per_m * error + p.integral_gain_n_per_m_s * self._integral,
                                       p.max_force_n)
         lo, hi = p.slow_down_error_m
-        if not saturated and self._error <= hi:  # lagging far behind, a person waits rather than pushes harder
+        stuck = self._speed <= p.centred_speed_mps  # held by static friction: waiting would not free it
+        if not saturated and (self._error <= hi or stuck):  # lagging far behind, a person waits rather than pushes
             integral = self._integral + error * dt
             integral -= (integral @ beam) * beam  # only what the hand can push: in the surface plane
             self._integral = _clip_norm(integral, p.max_integral_force_n / max(p.integral_gain_n_per_m_s, 1e-12))[0]

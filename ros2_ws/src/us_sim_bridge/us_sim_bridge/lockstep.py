@@ -92,6 +92,15 @@ class Lockstep:
                 del self._commands[stamp]
         return command, line
 
+    def wait_answer(self, state_ns: int, stopped: Callable[[], bool]) -> str | None:
+        """Wait until the command for the state sample of ``state_ns`` is in, leaving it for `take_command`.
+
+        Returns:
+            A line to log when the controller was just marked absent, else None.
+        """
+        return self._wait(CONTROLLER, lambda: any(k >= state_ns for k in self._commands), stopped,
+                          f"no joint velocity command for the state at {state_ns * 1e-9:.3f} s")
+
     def wait_frame(self, stamp_ns: int, stopped: Callable[[], bool]) -> str | None:
         """Wait until every present frame consumer is done with the image of ``stamp_ns``.
 

@@ -23,6 +23,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from us_common.text_file import read_text
+
 from .image_plane import ImagePlane
 from .phantom import Phantom
 
@@ -213,7 +215,7 @@ def load_scenarios(path: str | os.PathLike, area: OperationArea = OperationArea(
     """
     path = Path(path)
     try:
-        doc = json.loads(path.read_text())
+        doc = json.loads(read_text(path, "scenario file"))
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON ({exc})") from None
     return scenarios_from_json(doc, str(path), area)

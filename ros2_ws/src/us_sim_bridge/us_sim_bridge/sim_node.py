@@ -6,8 +6,10 @@ due; the executor serves the subscriptions, the service and the parameters. With
 ``lockstep.enabled`` the thread also waits for the graph's answers (`us_sim_bridge.lockstep`: the
 controller's command after each state sample, each frame consumer's /sim/frame_done of an image
 before the next image), so the run does not depend on the machine's speed; ``pause_at_s`` holds the sim still at a given time
-after a reset (a scan client starts a scan from a state that does not depend on its own speed). Sim time restarts
-from the scenario's t = 0 at each reset but /clock keeps increasing across resets.
+after a reset (a scan client starts a scan from a state that does not depend on its own speed); once it holds
+still (and, with the lockstep, the controller has answered the last state sample) it says so on
+/sim/paused. Sim time restarts from the scenario's t = 0 at each reset but /clock keeps increasing across
+resets (``reset_clock_grid_s`` > 0: each reset starts it at the next multiple of that).
 
 Publishes (frames and QoS as in ARCHITECTURE.md):
   /clock (rosgraph_msgs/Clock, best effort, depth 1), /joint_states (sensor_msgs/JointState,
@@ -18,7 +20,11 @@ Publishes (frames and QoS as in ARCHITECTURE.md):
   /sim/ground_truth/mask (sensor_msgs/Image mono8, 0 / 255) and /sim/ground_truth/seroma
   (geometry_msgs/PointStamped, ``probe``, stamp of the image) -- every ``1 / image_rate_hz`` s;
   /us/image_info (std_msgs/Float32MultiArray [row_spacing_m, col_spacing_m], latched) and
-  /sim/scenario (std_msgs/String, the scenario's JSON object, latched, re-sent at each reset).
+  /sim/scenario (std_msgs/String, the scenario's JSON object, latched, re-sent at each reset);
+  /sim/paused (std_msgs/Header, reliable; stamp = the sim time it holds still at, frame_id ``sim``):
+  once each time the sim comes to hold still at ``pause_at_s`` (after a reset while paused too),
+  with the lockstep only after the controller's command for the last state sample is in, so a
+  client acting then finds the whole control loop done with that instant.
 Subscribes: /sim/frame_done (std_msgs/Header, `us_common.ros.frame_done`; with the lockstep on),
   /velocity_controller/commands (std_msgs/Float64MultiArray, 7 joint velocities, rad/s;
   none for ``command_timeout_s`` of sim time -> zero), /sim/hand_wrench (geometry_msgs/WrenchStamped,
@@ -71,7 +77,9 @@ class SimNode(Node):
         self.lockstep = (Lockstep(self.params.frame_consumers, self.params["lockstep.timeout_s"])
                          if self.params["lockstep.enabled"] else None)
         self._last_image_ns = -1  # lockstep: the stamp of the last image published
-        self._last_state_ns = -1  # lockstep: the stamp of the last state sample published
+        self._last_state_ns = -1  # the stamp of the last state sample published
+        self._pause_requests = 0  # pause_at_s settings so far: each one is answered on /sim/paused
+        self._paused = (-1, -1)  # (sim time, pause request) /sim/paused last reported
         self._state_lock = threading.Lock()  # the sim thread and a reset both publish state samples
 
         self.clock_pub = self.create_publisher(Clock, "/clock", qos.CLOCK)
@@ -83,6 +91,7 @@ class SimNode(Node):
         self.seroma_pub = self.create_publisher(PointStamped, "/sim/ground_truth/seroma", qos.RELIABLE)
         self.info_pub = self.create_publisher(Float32MultiArray, "/us/image_info", qos.LATCHED)
         self.scenario_pub = self.create_publisher(String, "/sim/scenario", qos.LATCHED)
+        self.paused_pub = self.create_publisher(Header, "/sim/paused", qos.RELIABLE)
         self.create_subscription(Float64MultiArray, "/velocity_controller/commands", self._on_command, qos.RELIABLE)
         self.create_subscription(WrenchStamped, "/sim/hand_wrench", self._on_hand_wrench, qos.RELIABLE)
         if self.lockstep is not None:
@@ -178,7 +187,22 @@ class SimNode(Node):
             self.get_logger().warning(line)
 
     def _run(self) -> None:
-        self.runner.run(self._stopped, self._publish_and_wait)
+        self.runner.run(self._stopped, self._publish_and_wait, self._holding)
+
+    def _holding(self) -> None:
+        """The sim thread, while the sim holds still: report it once the loop has answered (once per instant)."""
+        with self._state_lock:  # a reset publishes its state under this lock
+            now_ns, last_state_ns = self.runner.now_ns(), self._last_state_ns
+        instant = (now_ns, self._pause_requests)
+        if instant == self._paused:
+            return
+        if self.lockstep is not None and last_state_ns >= 0:
+            self._log_lockstep(self.lockstep.wait_answer(last_state_ns, self._stopped))
+        self._paused = instant
+        msg = Header(frame_id=NODE_NAME)
+        set_stamp(msg, now_ns)
+        with quiet_shutdown(self.context):
+            self.paused_pub.publish(msg)
 
     # ------------------------------------------------------------------ inputs
     def _on_frame_done(self, msg: Header) -> None:
@@ -207,18 +231,19 @@ class SimNode(Node):
         if "real_time_factor" in changes:
             self.runner.set_real_time_factor(changes["real_time_factor"])
         if "pause_at_s" in changes:
+            self._pause_requests += 1  # first: a sim already holding still at the new time says so again
             self.runner.set_pause_at(changes["pause_at_s"])
 
     def _reset_world(self) -> tuple[bool, str]:
         """Load the scenario the parameters select; on failure the world stays as it was."""
         try:
             scenario = scenario_from_params(SimNodeParams.from_values(self.parameters.values), self.world.config.area)
-            state = self.runner.reset(scenario)
+            with self._state_lock:  # the reset and its state sample, at once for the sim thread
+                state = self.runner.reset(scenario)
+                self._publish(StepOutput(state))
+                self._last_state_ns = state.ns
         except (ValueError, OSError) as exc:
             return False, f"reset refused: {exc}"
-        with self._state_lock:
-            self._publish(StepOutput(state))
-            self._last_state_ns = state.ns
         self.scenario_pub.publish(String(data=json.dumps(scenario.to_json())))
         contact = self.world.contact()
         return True, (f"loaded scenario '{scenario.name}': probe at the start pose, "

@@ -35,6 +35,9 @@ SPECS: tuple[ParameterSpec, ...] = (
                   "waiting for it (until it answers again)", "s", 0.01, 60.0),
     ParameterSpec("pause_at_s", -1.0, "hold still once the time since the last reset reaches this; "
                   "-1 = never (a later value lets it go on)", "s", -1.0, 1.0e6, dynamic=True),
+    ParameterSpec("reset_clock_grid_s", 0.0, "> 0: each reset starts the clock at the next multiple of this "
+                  "(a placement's sim times then do not depend on how long the sim ran before); "
+                  "0: one physics step after the previous end", "s", 0.0, 1.0e6),
     ParameterSpec("command_timeout_s", 0.1, "no valid velocity command for this long (sim time): zero velocity",
                   "s", 0.001, 10.0),
     ParameterSpec("hand_wrench_timeout_s", 0.1, "no hand wrench message for this long (sim time): the hand lets go",
@@ -92,7 +95,8 @@ class SimNodeParams:
         return RunnerConfig(steps_per_state=self.steps_per_state, image_rate_hz=float(self["image_rate_hz"]),
                             command_timeout_s=float(self["command_timeout_s"]),
                             hand_wrench_timeout_s=float(self["hand_wrench_timeout_s"]),
-                            real_time_factor=float(self["real_time_factor"]))
+                            real_time_factor=float(self["real_time_factor"]),
+                            reset_clock_grid_s=float(self["reset_clock_grid_s"]))
 
     def sim_config(self) -> SimConfig:
         """The world's configuration."""

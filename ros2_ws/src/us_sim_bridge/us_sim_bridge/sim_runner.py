@@ -6,7 +6,8 @@ than ``hand_wrench_timeout_s``, advances the physics one step and returns what i
 publishing (the state every ``steps_per_state`` steps, an image every ``image_period_ns``).
 `run` repeats that, paced to ``real_time_factor`` x wall time (0: as fast as possible), until told
 to stop; it holds still while paused (`set_pause_at`: at a given scenario time). The sim clock (`now_ns`) restarts with the world at each `reset` but never goes back: it
-continues one physics step after the end of the previous scenario. The sim node only converts
+continues one physics step after the end of the previous scenario (or at the next multiple of
+``reset_clock_grid_s``). The sim node only converts
 messages and calls this; the inputs may come from other threads (one lock guards the world).
 """
 from __future__ import annotations
@@ -58,12 +59,13 @@ class RunnerConfig:
     command_timeout_s: float = 0.1
     hand_wrench_timeout_s: float = 0.1
     real_time_factor: float = 1.0  # 0: as fast as possible
+    reset_clock_grid_s: float = 0.0  # > 0: each reset starts the clock at the next multiple of this
 
     def __post_init__(self) -> None:
         if self.steps_per_state < 1:
             raise ValueError(f"steps_per_state must be >= 1, got {self.steps_per_state}")
         if not (self.image_rate_hz >= 0 and self.command_timeout_s > 0 and self.hand_wrench_timeout_s > 0
-                and self.real_time_factor >= 0):
+                and self.real_time_factor >= 0 and self.reset_clock_grid_s >= 0):
             raise ValueError(f"invalid runner timing {self}")
 
 
@@ -174,7 +176,10 @@ class SimRunner:
     def reset(self, scenario: Scenario) -> StateSample:
         """Load a scenario (the world at its start pose, inputs cleared); returns the first state.
 
-        The clock goes on from one step after the previous scenario's end.
+        The clock goes on from one step after the previous scenario's end, or from the next whole
+        multiple of ``reset_clock_grid_s`` after that (so that a placement's sim times, and the
+        floating-point rounding of every time difference in the graph, do not depend on how long
+        the sim ran before it).
 
         Raises:
             ValueError: the scenario is invalid or out of reach; the world stays as it was.
@@ -184,6 +189,9 @@ class SimRunner:
             self.world.reset(scenario)
             if self._loaded:
                 self._offset_ns = end_ns + round(self._step_ns)
+                grid_ns = round(self.config.reset_clock_grid_s * 1e9)
+                if grid_ns > 0:  # the next whole multiple: a placement's times do not depend on the past
+                    self._offset_ns = -(-self._offset_ns // grid_ns) * grid_ns
             self._loaded = True
             self._command = np.zeros(7)
             self._command_ns = _NEVER
@@ -232,15 +240,19 @@ class SimRunner:
         if ahead > 0.001:
             self._sleep(ahead)
 
-    def run(self, stopped: Callable[[], bool], publish: Callable[[StepOutput], None]) -> None:
+    def run(self, stopped: Callable[[], bool], publish: Callable[[StepOutput], None],
+            holding: Callable[[], None] = lambda: None) -> None:
         """Step, hand each output to ``publish`` and pace, until ``stopped()`` (waits for a reset).
 
         Args:
             stopped: returns True to end the loop.
             publish: called with each step's output.
+            holding: called every 5 ms (wall) while a loaded world holds still at its pause time.
         """
         while not stopped():
             if not self._loaded or self.paused:
+                if self._loaded:
+                    holding()
                 self._sleep(0.005)
                 self._pace_anchor = None
                 continue

@@ -26,6 +26,10 @@ METHOD_SETS = {"iprompt": ("iprompt",), "interval": ("interval",), "servo": ("se
                "both": ("iprompt", "interval"), "all": ("iprompt", "interval", "servo")}
 MODEL_FILES = {"iprompt": "iprompt.npz", "interval": "interval.npz"}  # as usscan train writes them
 REAL_TIME_FACTOR = 3.0  # the lockstep's cap; this machine's graph answers at about 1 x real time
+# lockstep: each placement starts at a whole multiple of this much sim time (a trial with its settling
+# is at most ~65 s, the start-up at most STARTUP_TIMEOUT_S x the cap), so its times, and how every time
+# difference in the graph rounds, do not depend on what ran before it
+RESET_CLOCK_GRID_S = 1000.0
 NAVIGATOR = "navigator"
 
 
@@ -41,6 +45,8 @@ def model_path(models_dir: Path | None, method: str) -> str:
 
     Raises:
         FileNotFoundError: a learned method and no such file (train it with ``usscan train``).
+        ValueError: the file is not a readable model of the class the method needs (checked here, before
+            any node starts, rather than by the navigator mid-run).
     """
     if method == "servo":
         return ""
@@ -50,6 +56,12 @@ def model_path(models_dir: Path | None, method: str) -> str:
     if not path.is_file():
         raise FileNotFoundError(f"no {MODEL_FILES[method]} in {models_dir} (write it with `usscan train --out "
                                 f"{models_dir}`)")
+    from us_promp_core import IntervalIProMP, IProMP, load_model
+
+    model = load_model(path)  # ModelFileError (a ValueError) names the file and the problem
+    needed = {"iprompt": IProMP, "interval": IntervalIProMP}[method]
+    if type(model) is not needed:
+        raise ValueError(f"{path}: holds a {type(model).__name__}, method '{method}' needs a {needed.__name__}")
     return str(path.resolve())
 
 
@@ -67,7 +79,8 @@ def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR,
         The node specs.
     """
     return [
-        *robot_graph_specs(scenario_file, real_time_factor, frame_consumers=(NAVIGATOR,) if lockstep else None),
+        *robot_graph_specs(scenario_file, real_time_factor, frame_consumers=(NAVIGATOR,) if lockstep else None,
+                           reset_clock_grid_s=RESET_CLOCK_GRID_S if lockstep else 0.0),
         NodeSpec("us_promp_core", "promp_navigator", name=NAVIGATOR, params_files=["config/navigator.yaml"],
                  parameters={"lockstep": lockstep}),
     ]

@@ -32,7 +32,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
-from std_msgs.msg import Float32MultiArray
+from std_msgs.msg import Float32MultiArray, Header
 from std_srvs.srv import Trigger
 
 from us_common.geometry import Pose
@@ -78,6 +78,8 @@ class ScanSession:
         self._masks: list[tuple[float, bool]] = []  # (image stamp, visible)
         self._pose: tuple[float, Pose] | None = None
         self.pose_s = -1.0  # stamp of the newest /probe/pose (s)
+        self.paused_s = -1.0  # stamp of the newest /sim/paused (s): the sim holds still there, the loop done
+        self.pauses = 0  # /sim/paused messages so far
         self._last_stamp: float | None = None  # image stamp of the last latency taken
         self.desired_force_n = 5.0  # the controller's F_d and hard limit (N), `read_controller_limits`
         self.hard_limit_n = 20.0
@@ -89,6 +91,7 @@ class ScanSession:
         c.watch(Float32MultiArray, "/scan/alpha", qos.RELIABLE, self._on_alpha)
         c.watch(PointStamped, "/sim/ground_truth/seroma", qos.RELIABLE, self._on_seroma)
         c.watch(Image, "/sim/ground_truth/mask", qos.RELIABLE, self._on_mask)
+        c.watch(Header, "/sim/paused", qos.RELIABLE, self._on_paused)
 
     # ------------------------------------------------------------------ topics
     @property
@@ -112,6 +115,10 @@ class ScanSession:
                     self._last_stamp = stamp
                     record.latencies_s.append(latency)
                     record.compute_s.append(float(values.get("compute_s", "nan") or "nan"))
+
+    def _on_paused(self, msg: Header) -> None:
+        self.paused_s = _seconds(msg.stamp)
+        self.pauses += 1
 
     def _on_pose(self, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation
@@ -194,21 +201,32 @@ class ScanSession:
             self._set_atomically(f"/{NAVIGATOR}", {"method": method, "model_path": model})
             self.method_loaded = (method, model)
         c.trigger("/admittance/set_mode/hold", t)
-        c.set_parameters("/sim", {"scenario_index": index, "pause_at_s": 0.0}, t)
-        before = self.pose_s
-        ok, message = c.trigger("/sim/reset", t)
+        # the sim holds still and the controller has answered its last state: nothing is in flight,
+        # so the reset controller's first state sample is the placement's first
+        held = self._pause(lambda: c.set_parameters("/sim", {"scenario_index": index, "pause_at_s": 0.0}, t),
+                           self.pose_s, "the sim to hold still")
+        c.trigger("/admittance/reset", t)
+        outcome: list[tuple[bool, str]] = []
+        # the reset publishes the start state once (the sim holds still at t = 0): its stamp is t = 0
+        reset_at = self._pause(lambda: outcome.append(c.trigger("/sim/reset", t)), held + 1e-6,
+                               "the start state of the placement")
+        ok, message = outcome[0]
         if not ok:
             raise GraphError(f"/sim/reset refused placement {index}: {message}")
-        # the reset publishes the start state once (the sim holds still at t = 0): its stamp is t = 0
-        reset_at = c.wait(lambda: self.pose_s > before and self.pose_s, "the start state of the placement",
-                          self.wall_timeout_s)
-        c.trigger("/admittance/reset", t)
-        c.set_parameters("/sim", {"pause_at_s": SETTLE_S}, t)
-        c.wait(lambda: self.pose_s >= reset_at + SETTLE_S - 1e-4, "the contact to settle", self.wall_timeout_s)
+        self._pause(lambda: c.set_parameters("/sim", {"pause_at_s": SETTLE_S}, t), reset_at + SETTLE_S - 1e-4,
+                    "the contact to settle")
         # the navigator has decided on the last image before the pause (a start then uses its pose)
         c.wait(lambda: self._navigator_time() >= reset_at + SETTLE_S - 1e-4, "the navigator at the pause",
                self.wall_timeout_s)
         return message, self._contact_force()
+
+    def _pause(self, request: Callable[[], object], at_least_s: float, what: str) -> float:
+        """Make ``request`` (after it the sim holds still) and wait for the /sim/paused it brings, at
+        ``at_least_s`` or later (s); returns its time (s): the sim and the control loop are there."""
+        before = self.pauses
+        request()
+        self.client.wait(lambda: self.pauses > before and self.paused_s >= at_least_s, what, self.wall_timeout_s)
+        return self.paused_s
 
     def _navigator_time(self) -> float:
         try:
