@@ -220,6 +220,13 @@ def test_lockstep_decides_once_per_complete_image_on_the_pose_of_its_time():
         assert target.header.stamp.sec * 1_000_000_000 + target.header.stamp.nanosec == image_ns + 50_000_000
         node._on_frame_done(Header(stamp=_stamp(image_ns), frame_id="segmentation"))  # a repeat: nothing new
         assert len(sent["done"]) == 2
+        # an image stamped far after the node's clock (a broken source) is refused: it would hold back
+        # every later decision until the clock got there
+        future_ns = node.get_clock().now().nanoseconds + 10**15
+        image(future_ns)
+        assert len(sent["done"]) == 2
+        image(image_ns + 33_333_333)
+        assert len(sent["done"]) == 3
     finally:
         node.destroy_node()
         context.try_shutdown()

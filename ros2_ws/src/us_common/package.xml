@@ -21,6 +21,7 @@
   <exec_depend>python3-scipy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>  <!-- us_common.ros.fuzzing: hostile messages for tests -->
 
   <export>
     <build_type>ament_python</build_type>

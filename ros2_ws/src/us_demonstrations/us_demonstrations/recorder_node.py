@@ -36,6 +36,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.serde import SerdeError
 from std_srvs.srv import Trigger
 
 from us_common.parameters import ParameterError, ParameterSpec
@@ -151,7 +152,7 @@ class RecorderNode(Node):
             scenario = json.loads(text)
             if not isinstance(scenario, dict):
                 raise ValueError("not a JSON object")
-        except (ValueError, TypeError) as exc:  # JSONDecodeError is a ValueError
+        except (ValueError, TypeError, SerdeError) as exc:  # JSONDecodeError is a ValueError; bad CDR: SerdeError
             self.get_logger().error(f"/sim/scenario is not a scenario's JSON object ({exc}); not in the metadata",
                                     throttle_duration_sec=THROTTLE_S)
             self._scenario_name, self._scenario_json = "", ""

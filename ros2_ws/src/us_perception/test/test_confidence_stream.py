@@ -1,4 +1,4 @@
-"""ConfidenceStream without DDS: newest frame wins, stamp order, errors, reconfiguration, close.
+"""ConfidenceStream without DDS: newest frame wins, arrival order, errors, reconfiguration, close.
 
 Scripted mappers (blocking on events) make every interleaving deterministic; the real mappers
 are checked against the exact map at the end.
@@ -109,6 +109,19 @@ def test_a_map_older_than_one_published_is_dropped():
         release.set()
         stream.close()
     assert rec.published == [(2, "new", 3.0)]
+
+
+def test_a_frame_stamped_in_the_future_does_not_hold_back_the_frames_after_it():
+    mapper, rec = GatedMapper(), Recorder()
+    stream = stream_with([mapper], rec)
+    try:
+        stream.submit(2**62, "bad clock", frame(1.0))
+        rec.wait(lambda: len(rec.published) == 1)
+        stream.submit(5, "good", frame(2.0))  # an earlier stamp, but it came later
+        rec.wait(lambda: len(rec.published) == 2)
+    finally:
+        stream.close()
+    assert [tag for _, tag, _ in rec.published] == ["bad clock", "good"]
 
 
 def test_bad_frames_and_failing_publishes_are_reported_and_the_stream_goes_on():

@@ -96,7 +96,7 @@ class ConfidenceNode(Node):
         self.stream.submit(stamp_key(msg.header), (msg.header, contact), image)
 
     def _publish(self, _key: object, tag: tuple[Any, ContactExtent], conf: np.ndarray) -> None:
-        """Runs on a stream worker thread, in stamp order; ``tag`` is the frame's header and contact."""
+        """Runs on a stream worker thread, in arrival order; ``tag`` is the frame's header and contact."""
         header, contact = tag
         moment = labelled_array(MOMENT_ORDER + CONTACT_ORDER,
                                 np.concatenate([confidence_moment(conf).as_array(), contact.as_array()]))

@@ -73,6 +73,7 @@ CONTACT_LABELS = ("uncoupled_left", "uncoupled_right")  # optional: older publis
 REBUILD = ("method", "model_path", "timeout_s")  # parameters whose change rebuilds the core
 NEWEST_RELIABLE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 STALLED_S = 0.1  # lockstep: no image for this long (node clock) -> the timer steps the core again
+FUTURE_FRAME_S = 1.0  # lockstep: a /sim/frame_done stamped this far after the node's clock is refused
 
 SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("method", "servo", "navigation method: iprompt or interval (the model file model_path) or "
@@ -277,6 +278,10 @@ class NavigatorNode(Node):
         if msg.frame_id not in self._inputs_done:
             return
         stamp_ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+        ahead_s = (stamp_ns - self.get_clock().now().nanoseconds) * 1e-9
+        if ahead_s > FUTURE_FRAME_S:  # kept, it would hold back every decision until the clock got there
+            self._error(f"ignored /sim/frame_done from '{msg.frame_id}': stamped {ahead_s:.3g} s after the clock")
+            return
         self._inputs_done[msg.frame_id] = max(self._inputs_done[msg.frame_id], stamp_ns)
         complete = min(self._inputs_done.values())
         if complete <= self._frame_ns:

@@ -1,4 +1,4 @@
-"""Confidence maps of a live frame stream (ROS-free): newest frame first, results in stamp order.
+"""Confidence maps of a live frame stream (ROS-free): newest frame first, results in arrival order.
 
 `ConfidenceStream` is what ``confidence_node`` runs between its subscription and its publishers:
 
@@ -7,8 +7,10 @@
 - ``workers`` threads take frames from it and map them with the mapper the `MapperSettings`
   build (one `ConfidenceMapper`, or a `ConfidenceMapPool` of ``workers`` workers so that that many
   frames are solved at once);
-- results go to ``publish`` in stamp order: a map older than one already handed on is dropped
-  (with several workers a later frame can finish first);
+- results go to ``publish`` in arrival order: a map of a frame that came before one already handed
+  on is dropped (with several workers a later frame can finish first). Arrival, not the frame's
+  key (stamp), orders them: one frame stamped far in the future (a bad clock, a replayed bag
+  starting over) must not hold back every frame after it;
 - `reconfigure` swaps in a mapper for new settings; the old one is closed once the frames
   already on it are done. A frame that cannot be mapped goes to ``on_error`` and is dropped.
 
@@ -152,10 +154,11 @@ class ConfidenceStream:
         self._publish_lock = threading.Lock()  # one publish at a time, in key order
         self._active = _InUse(build(settings))
         self.settings = settings
-        self._mail: tuple[Any, Any, np.ndarray] | None = None
+        self._mail: tuple[int, Any, Any, np.ndarray] | None = None  # (arrival, key, tag, image)
+        self._arrivals = 0
         self._wake = threading.Event()
         self._stop = threading.Event()
-        self._last_key: Any = None
+        self._last_arrival = -1  # of the last frame handed on
         self.dropped = 0
         self._threads = [threading.Thread(target=self._work, name=f"confidence_worker_{k}", daemon=True)
                          for k in range(settings.workers)]
@@ -166,12 +169,13 @@ class ConfidenceStream:
         """Put a frame in the mailbox (replacing one no worker has taken yet).
 
         Args:
-            key: orders frames (e.g. the stamp).
+            key: names the frame (e.g. the stamp), handed back to ``publish``.
             tag: handed back to ``publish`` untouched (e.g. the header).
             image: the frame (H, W).
         """
         with self._lock:
-            self._mail = (key, tag, image)
+            self._arrivals += 1
+            self._mail = (self._arrivals, key, tag, image)
         self._wake.set()
 
     def reconfigure(self, settings: MapperSettings) -> None:
@@ -209,7 +213,7 @@ class ConfidenceStream:
                 if done_with:
                     close_mapper(active.compute)
 
-    def _map(self, compute: Mapper, key: Any, tag: Any, image: np.ndarray) -> None:
+    def _map(self, compute: Mapper, arrival: int, key: Any, tag: Any, image: np.ndarray) -> None:
         try:
             conf = compute(image)
         except ValueError as exc:
@@ -219,9 +223,9 @@ class ConfidenceStream:
             self._drop(f"confidence map failed on a frame ({self.dropped + 1} dropped so far): {exc!r}")
             return
         with self._publish_lock:
-            if self._last_key is not None and key < self._last_key:
-                return  # a later frame was handed on already: never publish backwards
-            self._last_key = key
+            if arrival < self._last_arrival:
+                return  # a frame that came later was handed on already: never publish backwards
+            self._last_arrival = arrival
             try:
                 self._publish(key, tag, conf)
             except Exception as exc:  # noqa: BLE001 - a failing publish must not stop the worker
