@@ -175,3 +175,34 @@ def test_a_bad_parameter_is_refused(recorder):
     request = SetParameters.Request(parameters=[Parameter("bag_name", value="../x").to_parameter_msg()])
     result = probe.call(probe.node.create_client(SetParameters, "/recorder/set_parameters"), request).results[0]
     assert not result.successful and "bag_name" in result.reason
+
+
+@pytest.mark.slow
+def test_a_killed_recorder_loses_at_most_the_last_second(recorder, tmp_path):
+    from us_demonstrations.bag_writer import PARTIAL_SUFFIX, SEGMENT_S, recover_partial
+
+    graph, probe = recorder
+    assert probe.node.create_client(Trigger, "/recorder/start").wait_for_service(timeout_sec=60)
+    probe.tick()
+    probe.set(bag_name="killed", images=False)
+    assert probe.trigger("/recorder/start").success
+    ticks = 0
+    while ticks < 750:  # 3 s of sim time at 250 Hz, in bursts the publishers' queues hold
+        probe.stream(50)
+        ticks += 50
+        probe.wait_received("/probe/pose", ticks)  # every message is in the recorder, not in flight
+    last_ns = probe.ns
+    node = graph.nodes[0].process
+    node.kill()  # SIGKILL: no cleanup of any kind
+    node.wait(timeout=30)
+    partial = tmp_path / "bags" / ("killed" + PARTIAL_SUFFIX)
+    closed = sorted(s for s in (partial / "segments").iterdir() if (s / "metadata.yaml").is_file())
+    assert closed, "no closed segment"
+    with AnyReader(closed) as reader:  # what remains, read as it is
+        poses = [s for c, s, _ in reader.messages() if c.topic == "/probe/pose"]
+    assert poses == sorted(poses) and len(poses) == len(set(poses))
+    lost_s = (last_ns - poses[-1]) * 1e-9
+    assert lost_s <= SEGMENT_S + 0.01, f"lost {lost_s:.3f} s"  # the segment being written, at most
+    recovered = recover_partial(partial)
+    with AnyReader([recovered]) as reader:
+        assert reader.topics["/probe/pose"].msgcount == len(poses)

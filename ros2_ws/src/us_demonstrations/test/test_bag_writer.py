@@ -164,3 +164,56 @@ def test_rclpy_raw_bytes_are_written_as_they_come(tmp_path: Path) -> None:
     assert out["/probe/pose"][1].pose.position.x == 0.125 and out["/probe/pose"][1].header.frame_id == "world"
     assert np.array_equal(out["/us/features"][1].data, np.float32([1, 2, 3, 1]))
     assert out["/us/features"][1].layout.dim[0].label.startswith("area_m2")
+
+
+def _write_poses(bag: BagWriter, seconds: float, period_ns: int = 4_000_000, t0_ns: int = 1_000_000_000) -> int:
+    """Poses every ``period_ns`` for ``seconds`` of log time; returns the last stamp (ns)."""
+    ns = t0_ns
+    for _ in range(round(seconds * 1e9 / period_ns)):
+        bag.write_message("/probe/pose", pose_msg(ns))
+        ns += period_ns
+    return ns - period_ns
+
+
+def test_a_bag_is_written_in_closed_one_second_segments_and_merged_into_one_file(tmp_path: Path) -> None:
+    bag = BagWriter(tmp_path, "seg", topics=["/probe/pose", "/us/features"]).open()
+    last = _write_poses(bag, 3.5)
+    segments = sorted((tmp_path / ("seg" + PARTIAL_SUFFIX) / "segments").iterdir())
+    closed = [s for s in segments if (s / "metadata.yaml").is_file()]
+    assert len(segments) == 4 and len(closed) == 3  # the one being written has no footer yet
+    with AnyReader(closed) as reader:  # what a kill would leave is readable as it is
+        stamps = [s for _, s, _ in reader.messages()]
+    assert stamps[0] == 1_000_000_000 and last - stamps[-1] <= 1_000_000_000 and len(stamps) == 750
+    path = bag.close()
+    assert sorted(p.name for p in path.iterdir()) == ["metadata.yaml", "seg.mcap"]
+    assert not (tmp_path / ("seg" + PARTIAL_SUFFIX)).exists()
+    with AnyReader([path]) as reader:
+        counts = {t: info.msgcount for t, info in reader.topics.items()}
+        stamps = [s for _, s, _ in reader.messages()]
+    assert counts == {"/probe/pose": 875, "/us/features": 0}
+    assert stamps == sorted(stamps) and stamps[-1] == last
+
+
+def test_a_killed_recording_is_recovered_from_its_closed_segments(tmp_path: Path) -> None:
+    from us_demonstrations import read_bag
+    from us_demonstrations.bag_reader import SkippedBag
+    from us_demonstrations.bag_writer import RECOVERED_SUFFIX, recover_partial
+
+    killed = BagWriter(tmp_path, "demo", topics=["/probe/pose"], metadata=BagMetadata(scenario_name="s7")).open()
+    last = _write_poses(killed, 2.5)  # then the process dies: nothing is closed
+    recovered = recover_partial(tmp_path / ("demo" + PARTIAL_SUFFIX))
+    assert recovered == tmp_path / ("demo" + RECOVERED_SUFFIX)
+    assert not (tmp_path / ("demo" + PARTIAL_SUFFIX)).exists()
+    with AnyReader([recovered]) as reader:
+        stamps = [s for _, s, _ in reader.messages()]
+    assert stamps[0] == 1_000_000_000 and 0 < last - stamps[-1] <= 1_000_000_000  # at most the last second lost
+    with pytest.raises(SkippedBag, match="recovered from a killed recording"):
+        read_bag(recovered)  # kept, not trained on
+    # a new recording of the same name recovers a stale partial first instead of replacing it
+    stale = BagWriter(tmp_path, "demo", topics=["/probe/pose"]).open()
+    _write_poses(stale, 1.5)
+    with BagWriter(tmp_path, "demo", topics=["/probe/pose"]) as again:
+        again.write_message("/probe/pose", pose_msg(5_000_000_000))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo", "demo.recovered", "demo.recovered-2"]
+    with pytest.raises(ValueError, match="not a .partial"):
+        recover_partial(tmp_path / "demo")

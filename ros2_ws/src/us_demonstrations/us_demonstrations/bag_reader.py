@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 from rosbags.highlevel import AnyReader
 
 from .bag_writer import PARTIAL_SUFFIX, BagMetadata
@@ -149,12 +150,27 @@ def read_bag(path: str | Path, *, min_messages: int = MIN_MESSAGES) -> Demonstra
         raise SkippedBag(path, "incomplete recording (still in a .partial directory: the recorder did not finish)")
     if not path.exists():
         raise SkippedBag(path, "no such bag")
+    if _recovered(path):
+        raise SkippedBag(path, "recovered from a killed recording (incomplete demonstration: kept, not trained on)")
     try:
         return _read(path, min_messages)
     except SkippedBag:
         raise
     except Exception as exc:  # noqa: BLE001 - any failure of a third-party file is this bag's reason
         raise SkippedBag(path, f"{_diagnosis(str(exc))} ({type(exc).__name__}: {exc})") from exc
+
+
+def _recovered(path: Path) -> bool:
+    """True for a bag `recover_partial` made (its metadata.yaml custom data says ``recovered``)."""
+    meta = path / "metadata.yaml"
+    if not meta.is_file():
+        return False
+    try:
+        info = yaml.safe_load(meta.read_text()) or {}
+        custom = (info.get("rosbag2_bagfile_information") or {}).get("custom_data") or {}
+    except (yaml.YAMLError, UnicodeDecodeError, AttributeError):
+        return False  # the storage reader says what is wrong with it
+    return isinstance(custom, dict) and "recovered" in custom
 
 
 def _diagnosis(error: str) -> str:

@@ -7,10 +7,16 @@ and synthetic bags). Every connection stores the publisher's QoS profile of the 
 with matching QoS; the message definitions come from the ROS 2 Jazzy typestore, so
 ``AnyReader``, ``ros2 bag`` and Foxglove decode the bag without any message package.
 
-Completion: the bag is written to ``DIR/<name>.partial/<name>/`` and only `BagWriter.close` moves
-it to ``DIR/<name>/`` (one rename). A recorder killed mid-way leaves ``<name>.partial``, which
-`us_demonstrations.bag_reader` skips as an incomplete recording; a stale ``<name>.partial`` of an
-earlier killed run is replaced when a new recording of the same name opens.
+Completion and crashes: while recording, the bag is written in ``DIR/<name>.partial/`` as a
+sequence of segments, each a complete rosbag2 bag of ``segment_s`` (1 s) of log time
+(``segments/000000``, ``000001``, ...): a segment is closed (its MCAP footer and metadata written)
+before the next opens, so a recorder killed or crashing mid-way loses only the segment it was
+writing, at most the last ``segment_s``; ``AnyReader([segment, ...])`` reads the closed ones as they
+are. `BagWriter.close` merges the segments into one MCAP file in ``DIR/<name>/`` (one rename).
+`us_demonstrations.bag_reader` skips a ``.partial`` as an incomplete recording; `recover_partial`
+(which `BagWriter.open` runs on a stale ``<name>.partial`` of an earlier killed run) merges its
+closed segments into ``DIR/<name>.recovered/``, a complete bag marked ``recovered`` that the
+reader skips for training but that nothing deletes.
 
 Timestamps (the bag's log time, ns): with ``stamp_source="header"`` (default) a message whose type
 starts with a std_msgs/Header is logged at its header stamp (the sim time when the publisher
@@ -40,7 +46,7 @@ from rosbags.interfaces import Connection
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from .topics import TopicSpec, bag_qos, recorded_topics, topic_spec
+from .topics import QosKind, TopicSpec, bag_qos, recorded_topics, topic_spec
 
 #: the typestore whose definitions and hashes the bags carry (the project runs ROS 2 Jazzy)
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -48,6 +54,11 @@ TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 BAG_VERSION = 9
 #: suffix of the directory a bag is written in until it is complete
 PARTIAL_SUFFIX = ".partial"
+#: suffix of the complete bag `recover_partial` makes of a killed recording's closed segments
+RECOVERED_SUFFIX = ".recovered"
+#: log time (s) of one segment of a bag being written: what a killed recorder loses at most
+SEGMENT_S = 1.0
+_SEGMENTS = "segments"
 #: value of the ``us_demonstrations.format`` custom-data key
 FORMAT_VERSION = "1"
 StampSource = Literal["header", "receive"]
@@ -60,8 +71,9 @@ _KEY_VERSION = "software.version"
 _KEY_RECORDED_BY = "recorded_by"
 _KEY_STAMP_SOURCE = "stamps.source"
 _KEY_CLAMPED = "stamps.clamped"
+_KEY_RECOVERED = "recovered"
 _RESERVED = {_KEY_FORMAT, _KEY_NAME, _KEY_INDEX, _KEY_JSON, _KEY_VERSION, _KEY_RECORDED_BY, _KEY_STAMP_SOURCE,
-             _KEY_CLAMPED}
+             _KEY_CLAMPED, _KEY_RECOVERED}
 
 
 @lru_cache(maxsize=1)
@@ -188,6 +200,7 @@ class BagWriter:
             connection at open, so a topic without messages still appears (with count 0).
         metadata: the bag-level metadata (it can be replaced until close, `set_metadata`).
         stamp_source: "header" or "receive" (module docstring).
+        segment_s: log time (s) of one segment (module docstring): at most this is lost to a kill.
 
     Raises:
         ValueError: a bad name, unknown topic or stamp source, or a bag of that name already there.
@@ -201,11 +214,14 @@ class BagWriter:
         topics: Iterable[str | TopicSpec] | None = None,
         metadata: BagMetadata | None = None,
         stamp_source: StampSource = "header",
+        segment_s: float = SEGMENT_S,
     ) -> None:
         if not name or "/" in name or name in (".", "..") or name.endswith(PARTIAL_SUFFIX):
             raise ValueError(f"bag name must be a plain directory name not ending in {PARTIAL_SUFFIX}, got {name!r}")
         if stamp_source not in ("header", "receive"):
             raise ValueError(f"stamp_source must be 'header' or 'receive', got {stamp_source!r}")
+        if not segment_s > 0:
+            raise ValueError(f"segment_s must be > 0, got {segment_s!r}")
         specs = [spec if isinstance(spec, TopicSpec) else topic_spec(spec)
                  for spec in (recorded_topics() if topics is None else topics)]
         if not specs:
@@ -222,6 +238,9 @@ class BagWriter:
         self.metadata = metadata if metadata is not None else BagMetadata()
         self.stamp_source: StampSource = stamp_source
         self._specs = {spec.name: spec for spec in specs}
+        self._segment_ns = round(segment_s * 1e9)
+        self._segment_start_ns: int | None = None  # log time the open segment began at
+        self._segments: list[Path] = []
         self._writer: Writer | None = None
         self._connections: dict[str, Connection] = {}
         self._last_ns: dict[str, int] = {}
@@ -231,19 +250,30 @@ class BagWriter:
 
     # --- life cycle -----------------------------------------------------------------------------
     def open(self) -> BagWriter:
-        """Create ``<name>.partial`` (replacing a stale one) and the connections; returns self."""
+        """Create ``<name>.partial`` with its first segment; returns self.
+
+        A stale ``<name>.partial`` (an earlier recording of this name was killed) is first recovered
+        (`recover_partial`) into ``<name>.recovered``, or removed if it holds no closed segment.
+        """
         if self._writer is not None or self._closed:
             raise ValueError(f"{self.path}: the writer was opened already")
         if self.partial_path.exists():
-            shutil.rmtree(self.partial_path)
+            recover_partial(self.partial_path)
         self.partial_path.mkdir(parents=True)
-        writer = Writer(self.partial_path / self.path.name, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
-        writer.open()
-        for spec in self._specs.values():
-            self._connections[spec.name] = writer.add_connection(
-                spec.name, spec.msgtype, typestore=TYPESTORE, offered_qos_profiles=[bag_qos(spec.qos)])
-        self._writer = writer
+        self._open_segment()
         return self
+
+    def _open_segment(self) -> None:
+        path = self.partial_path / _SEGMENTS / f"{len(self._segments):06d}"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._writer, self._connections = _open_writer(path, self._specs.values())
+        self._segments.append(path)
+        self._segment_start_ns = None
+
+    def _close_segment(self) -> None:
+        writer, self._writer = self._require_open(), None
+        self._write_custom_data(writer)
+        writer.close()
 
     def set_metadata(self, metadata: BagMetadata) -> None:
         """Replace the bag-level metadata (written at close)."""
@@ -255,19 +285,25 @@ class BagWriter:
         Returns:
             The complete bag's directory (``out_dir / name``).
         """
-        writer = self._require_open()
+        self._close_segment()
+        self._closed = True
+        if self.path.exists():
+            raise ValueError(f"{self.path} appeared while recording; the bag stays in {self.partial_path}")
+        merged = _merge(self._segments, self.partial_path / self.path.name, self._specs.values(),
+                        self._custom_data())
+        merged.rename(self.path)
+        shutil.rmtree(self.partial_path)
+        return self.path
+
+    def _custom_data(self) -> dict[str, str]:
         custom = self.metadata.to_custom_data()
         custom[_KEY_STAMP_SOURCE] = self.stamp_source
         custom[_KEY_CLAMPED] = json.dumps({k: v for k, v in self.clamped.items() if v})
-        for key, value in custom.items():
+        return custom
+
+    def _write_custom_data(self, writer: Writer) -> None:
+        for key, value in self._custom_data().items():
             writer.set_custom_data(key, value)
-        writer.close()
-        self._writer, self._closed = None, True
-        if self.path.exists():
-            raise ValueError(f"{self.path} appeared while recording; the bag stays in {self.partial_path}")
-        (self.partial_path / self.path.name).rename(self.path)
-        self.partial_path.rmdir()
-        return self.path
 
     def abort(self) -> None:
         """Stop without completing: the storage is closed and ``<name>.partial`` stays (skipped by readers)."""
@@ -314,6 +350,13 @@ class BagWriter:
         if last is not None and stamp < last:
             stamp = last
             self.clamped[topic] += 1
+        if self._segment_start_ns is None:
+            self._segment_start_ns = stamp
+        elif stamp - self._segment_start_ns >= self._segment_ns:  # close this second, start the next
+            self._close_segment()
+            self._open_segment()
+            self._segment_start_ns = stamp
+            writer = self._require_open()
         writer.write(self._connections[topic], stamp, data)
         self._last_ns[topic] = stamp
         self.counts[topic] += 1
@@ -349,3 +392,85 @@ class BagWriter:
         if self._writer is None:
             raise ValueError(f"{self.path}: the writer is not open")
         return self._writer
+
+
+def _open_writer(path: Path, specs: Iterable[TopicSpec]) -> tuple[Writer, dict[str, Connection]]:
+    """An open MCAP writer at ``path`` with a connection per topic (QoS of the contract)."""
+    writer = Writer(path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    connections = {spec.name: writer.add_connection(spec.name, spec.msgtype, typestore=TYPESTORE,
+                                                    offered_qos_profiles=[bag_qos(spec.qos)])
+                   for spec in specs}
+    return writer, connections
+
+
+def _merge(segments: Iterable[Path], path: Path, specs: Iterable[TopicSpec], custom: Mapping[str, str]) -> Path:
+    """One bag at ``path`` holding the messages of the closed ``segments`` in order, and ``custom``."""
+    from rosbags.rosbag2 import Reader
+
+    writer, connections = _open_writer(path, specs)
+    try:
+        for segment in segments:
+            with Reader(segment) as reader:
+                for connection, stamp, data in reader.messages():
+                    writer.write(connections[connection.topic], stamp, data)
+        for key, value in custom.items():
+            writer.set_custom_data(key, value)
+    except BaseException:
+        writer.close()
+        shutil.rmtree(path, ignore_errors=True)
+        raise
+    writer.close()
+    return path
+
+
+def recover_partial(partial_path: str | Path) -> Path | None:
+    """Make a complete bag of what a killed recording left: the closed segments of ``<name>.partial``.
+
+    The segment that was being written when the recorder died is dropped (at most `SEGMENT_S` of
+    log time). The bag goes to ``<name>.recovered`` next to it (``.recovered-2``, ... if taken), with
+    the segments' metadata and ``recovered`` set; the ``.partial`` is removed afterwards.
+
+    Args:
+        partial_path: the ``<name>.partial`` directory.
+
+    Returns:
+        The recovered bag, or None when the partial held no closed segment (it is removed).
+
+    Raises:
+        ValueError: not a ``.partial`` directory.
+    """
+    from rosbags.rosbag2 import Reader
+
+    partial_path = Path(partial_path)
+    if not partial_path.name.endswith(PARTIAL_SUFFIX) or not partial_path.is_dir():
+        raise ValueError(f"{partial_path}: not a {PARTIAL_SUFFIX} directory of a bag being written")
+    closed = sorted(p for p in (partial_path / _SEGMENTS).glob("*") if (p / "metadata.yaml").is_file())
+    if not closed:
+        shutil.rmtree(partial_path)
+        return None
+    import yaml
+
+    info = yaml.safe_load((closed[-1] / "metadata.yaml").read_text()).get("rosbag2_bagfile_information", {})
+    custom = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
+    with Reader(closed[-1]) as reader:
+        specs = [_spec_of(c) for c in reader.connections]
+    custom[_KEY_RECOVERED] = (f"the recorder was killed: {len(closed)} closed segment(s) of {SEGMENT_S:g} s kept, "
+                              f"the one being written dropped")
+    name = partial_path.name[:-len(PARTIAL_SUFFIX)]
+    target = partial_path.parent / f"{name}{RECOVERED_SUFFIX}"
+    k = 2
+    while target.exists():
+        target, k = partial_path.parent / f"{name}{RECOVERED_SUFFIX}-{k}", k + 1
+    merged = _merge(closed, partial_path / f"{name}.merge", specs, custom)
+    merged.rename(target)
+    shutil.rmtree(partial_path)
+    return target
+
+
+def _spec_of(connection: Connection) -> TopicSpec:
+    """The topic spec of a bag connection: the contract's, or one of its type with the contract's default QoS."""
+    try:
+        return topic_spec(connection.topic)
+    except ValueError:
+        return TopicSpec(connection.topic, connection.msgtype, QosKind.RELIABLE, False, False, False, "")
