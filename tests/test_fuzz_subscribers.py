@@ -222,6 +222,9 @@ def test_the_navigator_survives_any_message_and_publishes_only_finite_targets(co
         _stamp(later, node.get_clock().now().nanoseconds * 1e-9 + 0.9)
         node._on_features(templates["/us/features"])
         node._on_confidence(templates["/us/confidence_moment"])
+        posed = _pose_msg()
+        posed.header.stamp = later.stamp
+        node._on_pose(posed)
         for frame in ("segmentation", "confidence"):
             node._on_frame_done(Header(stamp=later.stamp, frame_id=frame))
         assert targets and finite_targets(), "the navigator no longer decides after the fuzzing"

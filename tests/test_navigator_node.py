@@ -215,7 +215,9 @@ def test_lockstep_decides_once_per_complete_image_on_the_pose_of_its_time():
         image(image_ns, confidence_done=False)  # incomplete: no decision yet
         assert len(sent["done"]) == 1
         node._on_frame_done(Header(stamp=_stamp(image_ns), frame_id="confidence"))
-        assert len(sent["done"]) == 2
+        assert len(sent["done"]) == 1  # complete, but the pose of its time has not come yet (a loaded machine)
+        pose(image_ns + 2_000_000, 0.003)
+        assert len(sent["done"]) == 2  # decided on the pose at or before its time: the one before the image
         target = sent["target"][-1]  # takes effect one latency after its image
         assert target.header.stamp.sec * 1_000_000_000 + target.header.stamp.nanosec == image_ns + 50_000_000
         node._on_frame_done(Header(stamp=_stamp(image_ns), frame_id="segmentation"))  # a repeat: nothing new
@@ -225,6 +227,7 @@ def test_lockstep_decides_once_per_complete_image_on_the_pose_of_its_time():
         future_ns = node.get_clock().now().nanoseconds + 10**15
         image(future_ns)
         assert len(sent["done"]) == 2
+        pose(image_ns + 40_000_000, 0.004)
         image(image_ns + 33_333_333)
         assert len(sent["done"]) == 3
     finally:

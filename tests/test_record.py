@@ -95,3 +95,7 @@ def test_bad_input_is_refused_before_any_node_starts(tmp_path):
     (tmp_path / "bags" / "demo_000_s001").mkdir(parents=True)
     exists = _record("--scenarios", str(tmp_path / "two.json"), "--out", str(tmp_path / "bags"))
     assert exists.returncode == 2 and "already holds demo_000_s001" in exists.stderr
+    (tmp_path / "a_file").write_text("")
+    unwritable = _record("--scenarios", str(tmp_path / "two.json"), "--out", str(tmp_path / "a_file" / "bags"))
+    assert unwritable.returncode == 2 and "cannot write bags there" in unwritable.stderr
+    assert "starting" not in unwritable.stderr and "Traceback" not in unwritable.stderr

@@ -154,9 +154,11 @@ def run(args: argparse.Namespace) -> int:
     """
     from us_demonstrations.transport import with_recording_transport
 
+    from us_demonstrations.output_folder import BAG_BYTES_WITH_IMAGES, BAG_BYTES_WITHOUT_IMAGES, check_output_folder
+
     scenarios = _check_args(args)
-    out_dir = args.out.resolve()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    per_bag = BAG_BYTES_WITHOUT_IMAGES if args.no_images else BAG_BYTES_WITH_IMAGES
+    out_dir = check_output_folder(args.out.resolve(), len(scenarios) * per_bag)  # before any node starts
     log_dir = args.log_dir or out_dir / "logs"
     specs = graph_specs(args.scenarios.resolve(), out_dir, not args.no_images, args.real_time_factor, args.seed)
     print(f"starting {len(specs)} nodes: {', '.join(s.label for s in specs)} (logs in {log_dir})", file=sys.stderr)

@@ -45,6 +45,7 @@ from us_common.ros.node_main import node_main, quiet_shutdown
 from us_common.ros.parameters import NodeParameters
 
 from .bag_writer import TYPESTORE, BagMetadata, BagWriter
+from .output_folder import BAG_BYTES_WITH_IMAGES, BAG_BYTES_WITHOUT_IMAGES, check_output_folder
 from .recording import Recording, RecordingSummary, status_source
 from .topics import RECORDED_TOPICS, QosKind, TopicSpec, recorded_topics
 
@@ -177,6 +178,7 @@ class RecorderNode(Node):
                                scenario_index=index if index >= 0 else None,
                                scenario_json=self._scenario_json, recorded_by=p["recorded_by"])
         topics = [spec.name for spec in recorded_topics(images=p["images"])]
+        check_output_folder(p["out_dir"], BAG_BYTES_WITH_IMAGES if p["images"] else BAG_BYTES_WITHOUT_IMAGES)
         recording = Recording(BagWriter(p["out_dir"], name, topics=topics, metadata=metadata),
                               self._latched, now)
         try:

@@ -9,10 +9,32 @@ it (threadpoolctl, about 10 us a call). A caller's own threaded BLAS work is not
 """
 from __future__ import annotations
 
+import functools
+import sys
+from collections.abc import Callable
+from typing import TypeVar
+
 import scipy.linalg  # noqa: F401  (loads scipy's BLAS before the libraries are listed)
 from threadpoolctl import ThreadpoolController
 
-_CONTROLLER = ThreadpoolController()
+F = TypeVar("F", bound=Callable)
+_controller: ThreadpoolController | None = None
+_modules_seen = -1  # len(sys.modules) when the controller listed the libraries
 
-one_blas_thread = _CONTROLLER.wrap(limits=1, user_api="blas")
-"""Decorator: the wrapped call runs with every loaded BLAS limited to one thread."""
+
+def _loaded_libraries() -> ThreadpoolController:
+    """The controller of every BLAS loaded now: listed again (a few ms) once a module was imported
+    since, since an import can load another BLAS (torch brings its own) that must be limited too."""
+    global _controller, _modules_seen
+    if _controller is None or len(sys.modules) != _modules_seen:
+        _controller, _modules_seen = ThreadpoolController(), len(sys.modules)
+    return _controller
+
+
+def one_blas_thread(func: F) -> F:
+    """Decorator: the wrapped call runs with every loaded BLAS limited to one thread."""
+    @functools.wraps(func)
+    def limited(*args, **kwargs):
+        with _loaded_libraries().limit(limits=1, user_api="blas"):
+            return func(*args, **kwargs)
+    return limited  # type: ignore[return-value]

@@ -44,6 +44,7 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
@@ -186,6 +187,7 @@ class NavigatorNode(Node):
         self._inputs = tuple(n.strip() for n in values["lockstep_inputs"].split(",") if n.strip())
         self._inputs_done = {name: -1 for name in self._inputs}  # lockstep: newest done stamp (ns) per input
         self._frame_ns = -1  # lockstep: the stamp of the last image decided on (ns)
+        self._due_ns = -1  # lockstep: the stamp of the image every input is done with (ns), decided once posed
         self._pending_features: Features | None = None  # lockstep: the newest, stamped at the image's time
         self._pending_confidence: Confidence | None = None
         self._poses: deque[ProbeState] = deque(maxlen=POSE_HISTORY)  # lockstep: by stamp
@@ -284,22 +286,37 @@ class NavigatorNode(Node):
             return
         self._inputs_done[msg.frame_id] = max(self._inputs_done[msg.frame_id], stamp_ns)
         complete = min(self._inputs_done.values())
-        if complete <= self._frame_ns:
+        if complete > max(self._frame_ns, self._due_ns):
+            self._due_ns = complete
+            self._decide_when_posed()
+
+    def _decide_when_posed(self) -> None:
+        """Lockstep: decide on the due image once a /probe/pose of its time or later is in.
+
+        The poses come on a connection of their own at 250 Hz: on a loaded machine this node can take
+        the perception's answers before the pose of the image's time, and deciding on an older pose
+        would make the run depend on the load.
+        """
+        due = self._due_ns
+        if due <= self._frame_ns or not self._poses or self._poses[-1].stamp_s < due * 1e-9 - 1e-9:
             return
-        self._frame_ns = complete
-        now = complete * 1e-9
+        self._frame_ns = due
+        now = due * 1e-9
         probe = next((p for p in reversed(self._poses) if p.stamp_s <= now + 1e-9), None)
         if probe is not None:
             self.core.observe_probe(probe)
         f, c = self._pending_features, self._pending_confidence
         self._pending_features = self._pending_confidence = None  # an image without new ones keeps the old stamps
+        if f is None or c is None:  # a frame perception dropped, or its answer overtaken by its done
+            self._error(f"lockstep: decided on the image at {now:.3f} s without new "
+                        f"{'features' if f is None else 'confidence moment'}")
         if f is not None:
             self.core.observe_features(replace(f, stamp_s=now))
         if c is not None:
             self.core.observe_confidence(replace(c, stamp_s=now))
         self._cycle(now, new_image=True, image_stamp=now)
         with quiet_shutdown(self.context):
-            self._done.publish(msg.stamp)
+            self._done.publish(Time(sec=due // 1_000_000_000, nanosec=due % 1_000_000_000))
 
     def _on_pose(self, msg: PoseStamped) -> None:
         if msg.header.frame_id not in WORLD_FRAMES:
@@ -314,6 +331,7 @@ class NavigatorNode(Node):
             self._poses.append(ProbeState(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, pose))
             if self._frame_ns < 0:
                 self.core.observe_probe(self._poses[-1])
+            self._decide_when_posed()
             return
         self.core.observe_probe(ProbeState(self._now(), pose))
 
