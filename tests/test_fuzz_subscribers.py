@@ -39,7 +39,8 @@ from us_common.ros.conversions import fill_pose, labelled_array  # noqa: E402
 from us_sim_bridge.image_plane import ImagePlane  # noqa: E402
 from us_sim_bridge.scenario import generate_scenarios  # noqa: E402
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+# overflow in the nodes' own checks of huge values is expected here
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.filterwarnings("ignore::RuntimeWarning")]
 CASES = 1000
 FUZZ_COUNTS: dict[str, int] = {}
 FEATURES = ("area_m2", "centroid_lateral_m", "centroid_depth_m", "visible")
