@@ -27,8 +27,8 @@
       integral_gain_n_per_m_s: 6000.0
       max_force_n: 15.0
       max_integral_force_n: 6.0
-      roll_stiffness_nm_per_rad: 3.0
-      roll_integral_gain_nm_per_rad_s: 8.0
+      roll_stiffness_nm_per_rad: 1.5
+      roll_integral_gain_nm_per_rad_s: 4.0
       max_torque_nm: 0.3
       max_integral_torque_nm: 0.1
       slow_down_error_m: [0.0006, 0.0014]   # the path's clock slows from here, stops there

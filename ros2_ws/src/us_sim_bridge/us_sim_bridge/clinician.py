@@ -88,8 +88,8 @@ class HandParams:
     integral_gain_n_per_m_s: float = 6000.0
     max_force_n: float = 15.0
     max_integral_force_n: float = 6.0
-    roll_stiffness_nm_per_rad: float = 3.0
-    roll_integral_gain_nm_per_rad_s: float = 8.0
+    roll_stiffness_nm_per_rad: float = 1.5  # 3.0 went into a growing roll oscillation in the loaded graph
+    roll_integral_gain_nm_per_rad_s: float = 4.0
     max_torque_nm: float = 0.3
     max_integral_torque_nm: float = 0.1
     slow_down_error_m: tuple[float, float] = (0.6e-3, 1.4e-3)
