@@ -29,11 +29,13 @@ rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue  # noqa: E402
 from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
 from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import Image, JointState  # noqa: E402
 from std_msgs.msg import Float32MultiArray, Float64MultiArray, Header, String  # noqa: E402
 
 from us_common.ros.fuzzing import hostile  # noqa: E402
+from us_common.ros.testing import wait_for  # noqa: E402
 from us_common.geometry import Pose  # noqa: E402
 from us_common.ros.conversions import fill_pose, labelled_array  # noqa: E402
 from us_sim_bridge.image_plane import ImagePlane  # noqa: E402
@@ -137,7 +139,6 @@ def _fuzz(node, name: str, check, templates: dict[str, object]) -> RecordingLogg
         topic, key = sub.topic_name, f"{name} {sub.topic_name}"
         FUZZ_COUNTS[key] = 0
         if sub.raw:  # the recorder: serialized bytes of any content
-            from hypothesis import strategies as st
             strategy = st.binary(max_size=4096)
         else:
             strategy = hostile(sub.msg_type, templates.get(topic))
@@ -265,8 +266,6 @@ def test_the_recorder_survives_any_bytes(context, tmp_path):
 
 @pytest.mark.parametrize("which", ["segmentation", "confidence"])
 def test_perception_survives_any_image_and_still_measures_a_valid_one(context, which):
-    from hypothesis import strategies as st  # noqa: F401  (hostile() uses it)
-
     if which == "segmentation":
         from us_perception.segmentation_node import SegmentationNode as NodeClass
     else:
@@ -281,11 +280,7 @@ def test_perception_survives_any_image_and_still_measures_a_valid_one(context, w
         _fuzz(node, which, lambda: True, _templates())
         published.clear()
         node._on_image(_image(5.0))
-        deadline = 60.0
-        import time
-        start = time.monotonic()
-        while not published and time.monotonic() - start < deadline:
-            time.sleep(0.05)
+        wait_for(lambda: published, "the features of a valid image after the fuzzing")
         assert published and all(math.isfinite(v) or math.isnan(v) for v in published[-1].data)
     finally:
         node.destroy_node()

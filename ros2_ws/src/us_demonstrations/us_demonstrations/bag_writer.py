@@ -42,8 +42,9 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
 
+import yaml
 from rosbags.interfaces import Connection
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from .topics import QosKind, TopicSpec, bag_qos, recorded_topics, topic_spec
@@ -406,8 +407,6 @@ def _open_writer(path: Path, specs: Iterable[TopicSpec]) -> tuple[Writer, dict[s
 
 def _merge(segments: Iterable[Path], path: Path, specs: Iterable[TopicSpec], custom: Mapping[str, str]) -> Path:
     """One bag at ``path`` holding the messages of the closed ``segments`` in order, and ``custom``."""
-    from rosbags.rosbag2 import Reader
-
     writer, connections = _open_writer(path, specs)
     try:
         for segment in segments:
@@ -440,8 +439,6 @@ def recover_partial(partial_path: str | Path) -> Path | None:
     Raises:
         ValueError: not a ``.partial`` directory.
     """
-    from rosbags.rosbag2 import Reader
-
     partial_path = Path(partial_path)
     if not partial_path.name.endswith(PARTIAL_SUFFIX) or not partial_path.is_dir():
         raise ValueError(f"{partial_path}: not a {PARTIAL_SUFFIX} directory of a bag being written")
@@ -449,8 +446,6 @@ def recover_partial(partial_path: str | Path) -> Path | None:
     if not closed:
         shutil.rmtree(partial_path)
         return None
-    import yaml
-
     info = yaml.safe_load((closed[-1] / "metadata.yaml").read_text()).get("rosbag2_bagfile_information", {})
     custom = {str(k): str(v) for k, v in (info.get("custom_data") or {}).items()}
     with Reader(closed[-1]) as reader:

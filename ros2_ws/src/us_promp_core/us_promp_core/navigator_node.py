@@ -44,7 +44,6 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
@@ -315,8 +314,10 @@ class NavigatorNode(Node):
         if c is not None:
             self.core.observe_confidence(replace(c, stamp_s=now))
         self._cycle(now, new_image=True, image_stamp=now)
+        done = Header()
+        set_stamp(done, due)
         with quiet_shutdown(self.context):
-            self._done.publish(Time(sec=due // 1_000_000_000, nanosec=due % 1_000_000_000))
+            self._done.publish(done.stamp)
 
     def _on_pose(self, msg: PoseStamped) -> None:
         if msg.header.frame_id not in WORLD_FRAMES:

@@ -25,7 +25,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from us_common.robot_description import DEFAULT_PROBE  # noqa: E402
 from us_common.ros import qos  # noqa: E402
-from us_common.ros.testing import TopicProbe  # noqa: E402
+from us_common.ros.testing import TopicProbe, stop_process  # noqa: E402
 from us_sim_bridge.image_plane import ImagePlane  # noqa: E402
 from us_sim_bridge.scenario import generate_scenarios, save_scenarios  # noqa: E402
 
@@ -94,12 +94,7 @@ def sim(tmp_path_factory):
         client.wait_for(lambda: client.get("joints") is not None, "the first /joint_states")
         yield client, proc, log_path
     finally:
-        proc.send_signal(2)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc)
         log.close()
         client.close()
 

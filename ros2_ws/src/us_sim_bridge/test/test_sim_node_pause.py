@@ -23,7 +23,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from us_common.ros import qos  # noqa: E402
 from us_common.ros.frame_done import stamped_command  # noqa: E402
-from us_common.ros.testing import TopicProbe  # noqa: E402
+from us_common.ros.testing import TopicProbe, stop_process  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -105,10 +105,5 @@ def test_the_sim_says_it_holds_still_once_the_controller_has_answered(tmp_path):
                             "/sim/paused at the new placement's start")
         assert controller.states[-1] == start_ns
     finally:
-        proc.send_signal(2)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc)
         controller.close()

@@ -17,8 +17,9 @@ The hand law (frames: ``world``; ``n`` = the beam, probe z):
   person waits rather than pushes harder) is the person pushing harder while the probe lags: it
   takes up the controller's damping, the gel friction and the force deadband. A probe that lags
   beyond it and stands still (below ``centred_speed_mps``) is stuck in the gel's static friction:
-  the person pushes harder then too, else ``K e`` alone could stay below the friction for good; The hand never pushes along the beam: the
-  controller regulates that axis, so the contact force stays the controller's;
+  the person pushes harder then too, else ``K e`` alone could stay below the friction for good.
+  The hand never pushes along the beam: the controller regulates that axis, so the contact force
+  stays the controller's;
 - roll about the beam: ``tau = (K_r e_r + K_ir integral(e_r) dt) n`` with ``e_r`` the reference's
   rotation relative to the probe's, about the beam; at most ``max_torque_nm``;
 - tilt (rx, ry): no hand torque: the contact rolls the beam onto the normal, as the expert path has

@@ -5,6 +5,8 @@ instead of hanging it (the deadline is not a timing check).
 """
 from __future__ import annotations
 
+import signal
+import subprocess
 import threading
 import time
 from collections.abc import Callable
@@ -17,6 +19,16 @@ from rclpy.qos import QoSProfile
 T = TypeVar("T")
 WAIT_S = 60.0  # upper bound for discovery and a first answer on a loaded 2-core machine
 POLL_S = 0.01
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 15.0) -> None:
+    """Stop a node process as Ctrl-C does (SIGINT); SIGKILL it if it has not exited within ``timeout_s``."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def wait_for(condition: Callable[[], T], what: str, timeout_s: float = WAIT_S,
