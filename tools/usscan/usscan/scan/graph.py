@@ -118,5 +118,6 @@ def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: 
     with registered(name) as record, Graph(specs, log_dir) as graph:
         print(join_hint(record.name), file=sys.stderr)
         with ScanSession(graph.check, wall_timeout_s) as session:
+            session.graph = graph
             session.wait_ready()
             yield session

@@ -39,6 +39,7 @@ from us_common.geometry import Pose
 from us_common.ros import qos
 
 from ..graph_client import GraphClient, GraphError
+from ..orchestrator import Graph
 from .graph import NAVIGATOR
 from .outcome import TIME_LIMIT_S, ScanOutcome, ScanRecord, judge
 
@@ -65,6 +66,7 @@ class ScanSession:
 
     def __init__(self, check: Callable[[], None], wall_timeout_s: float = 600.0) -> None:
         self.client = GraphClient("usscan_scan", check)
+        self.graph: Graph | None = None  # the running graph (its processes), when `graph.scan_graph` started it
         self.wall_timeout_s = wall_timeout_s
         self.lock = threading.Lock()
         self.navigator: dict[str, str] = {}
