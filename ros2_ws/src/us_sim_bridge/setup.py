@@ -19,5 +19,6 @@ setup(
     description="PyBullet Panda + breast phantom + ultrasound probe simulator, phantom geometry, scenarios and scripted clinician",
     license="Apache-2.0",
     entry_points={"console_scripts": ["sim_node = us_sim_bridge.sim_node:main",
-                                    "clinician_node = us_sim_bridge.clinician_node:main"]},
+                                    "clinician_node = us_sim_bridge.clinician_node:main",
+                                    "fault_relay = us_sim_bridge.fault_relay_node:main"]},
 )

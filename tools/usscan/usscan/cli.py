@@ -59,6 +59,7 @@ COMMANDS: dict[str, Command] = {
                     "navigator), judged from the sim's ground truth", netns="private"),
     "evaluate": Command("usscan.evaluate_cmd", "scan every placement of a scenario file with each method: results.json, "
                         "Table I, report, plots", netns="private"),
+    "soak": Command("usscan.soak_cmd", "endurance: scans for N sim minutes; RSS, latency, verdict", netns="private"),
     "learning-curve": Command("usscan.scan.learning_curve", "success against the number of demonstrations (5, 10, "
                               "25, 50): nested training sets, paired placements, ROS-free closed loop"),
     "echo": Command("usscan.echo", "print the messages of one topic of the running graph, one line each",

@@ -12,6 +12,12 @@ the navigator's method and model are parameters), each trial as ``usscan scan`` 
 - ``report.md``: Table I (first 9, 12, 15 trials and all, with a 95 % Wilson interval), failures by
   reason, peak forces, latency, run time, every trial; ``summary.png`` and ``plots/`` (one per trial).
 
+With ``--faults NAME[:VALUE][+NAME...][,...]`` every placement and method is scanned once per fault
+set while the fault is injected (`usscan.scan.faults`, `usscan.scan.fault_trials`; the graph then
+runs free, at 1 x real time by default); DIR/results.json then holds the fault trials and the fault
+table (fault, trials, successes, rules held, peak force, worst stop time, outcomes), DIR/faults.md
+the table and every trial, and the table is printed.
+
 A progress bar shows the trials done and the running success rate of each method. Exit code 0
 when every trial ran (whatever its outcome), 2 for bad input, 3 when a node died or a service
 never answered, 130 on Ctrl-C (in both cases the trials so far are written, report included).
@@ -20,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -28,6 +35,7 @@ from typing import Any
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add this command's options to ``parser``."""
+    from .scan.faults import FAULT_REAL_TIME_FACTOR, KINDS
     from .scan.graph import METHOD_SETS, REAL_TIME_FACTOR
 
     parser.add_argument("--scenarios", required=True, type=Path, help="scenario file (usscan scenarios --out FILE)")
@@ -37,9 +45,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="both = iprompt + interval; all = iprompt + interval + servo")
     parser.add_argument("--out", required=True, type=Path, help="folder for results.json, the report and the plots")
     parser.add_argument("--count", type=int, default=0, help="only the first N placements (default: all)")
-    parser.add_argument("--real-time-factor", type=float, default=REAL_TIME_FACTOR,
+    parser.add_argument("--real-time-factor", type=float, default=None,
                         help=f"the cap of the sim's pace, a multiple of real time (default {REAL_TIME_FACTOR}; 0: "
-                             "none; the lockstep makes the outcome independent of it)")
+                             "none; the lockstep makes the outcome independent of it); with --faults the sim's "
+                             f"pace (default {FAULT_REAL_TIME_FACTOR:g})")
+    parser.add_argument("--faults", default="", metavar="FAULT[+FAULT...][,...]",
+                        help="scan under each fault set (comma-separated; + injects together), e.g. "
+                             "'kill-navigator,drop:0.5+ft-noise:1'; faults: " + ", ".join(KINDS))
     parser.add_argument("--no-plots", action="store_true", help="no per-trial figures (the summary is still drawn)")
     parser.add_argument("--log-dir", type=Path, default=None, help="per-node logs (default DIR/logs)")
     parser.add_argument("--name", default="evaluate", help="name to join the graph by (default 'evaluate')")
@@ -160,14 +172,19 @@ def run(args: argparse.Namespace) -> int:
     """
     from .graph_client import GraphError
     from .orchestrator import NodeDied
-    from .scan.graph import METHOD_SETS, model_path, scan_graph
+    from .scan.graph import METHOD_SETS, REAL_TIME_FACTOR, model_path, scan_graph
     from .scan.report import trial_plot_name
     from .scan.table import table_markdown, table_one
     from .scan_cmd import outcome_line, scenario_list
 
+    from .scan.faults import FAULT_REAL_TIME_FACTOR, parse_faults
+
     scenarios = scenario_list(args.scenarios)
     if args.count < 0 or args.count > len(scenarios):
         raise ValueError(f"--count {args.count}: {args.scenarios} holds {len(scenarios)} scenarios")
+    fault_sets = parse_faults(args.faults) if args.faults else []
+    if args.real_time_factor is None:
+        args.real_time_factor = FAULT_REAL_TIME_FACTOR if fault_sets else REAL_TIME_FACTOR
     if not args.real_time_factor >= 0:
         raise ValueError("--real-time-factor must be >= 0 (0: no cap)")
     scenarios = scenarios[:args.count or len(scenarios)]
@@ -175,6 +192,8 @@ def run(args: argparse.Namespace) -> int:
     models = {m: model_path(args.models, m) for m in methods}
     out = args.out.resolve()
     (out / "series").mkdir(parents=True, exist_ok=True)
+    if fault_sets:
+        return run_faults(args, fault_sets, scenarios, methods, models, out)
     settings: dict[str, Any] = {"scenarios": str(args.scenarios), "placements": len(scenarios),
                                 "models": str(args.models), "methods": list(methods), "model_files": models,
                                 "real_time_factor": args.real_time_factor, "wall_s": 0.0}
@@ -212,3 +231,82 @@ def run(args: argparse.Namespace) -> int:
     print(table_markdown(table_one(trials, methods)))
     print(f"{len(trials)} trials in {settings['wall_s'] / 60:.1f} min; results {results}, report {report}")
     return code
+
+
+def run_faults(args: argparse.Namespace, fault_sets: list, scenarios: list, methods: tuple[str, ...],
+               models: dict[str, str], out: Path) -> int:
+    """``usscan evaluate --faults``: every fault set x placement x method on one start of the fault graph;
+    writes DIR/results.json (trials, fault table, settings) and DIR/faults.md, prints the table.
+
+    Returns:
+        0, 3 when the graph failed, 128 + the signal when interrupted.
+    """
+    from .graph_client import GraphError
+    from .orchestrator import NodeDied
+    from .scan.fault_trials import fault_graph_specs, fault_trial
+    from .scan.faults import fault_table, fault_table_markdown, set_label
+    from .scan.graph import scan_graph
+    from .scan_cmd import outcome_line
+
+    settings: dict[str, Any] = {"scenarios": str(args.scenarios), "placements": len(scenarios),
+                                "models": str(args.models), "methods": list(methods), "model_files": models,
+                                "faults": [set_label(f) for f in fault_sets], "lockstep": False,
+                                "real_time_factor": args.real_time_factor, "wall_s": 0.0}
+    trials: list[dict] = []
+    hard_limit = 20.0
+    started = time.monotonic()
+    plan = [(f, i, s, m) for f in fault_sets for i, s in enumerate(scenarios) for m in methods]
+    code = 0
+
+    def write() -> Path:
+        settings["wall_s"] = time.monotonic() - started
+        path = out / "results.json"
+        path.write_text(json.dumps({"trials": trials, "fault_table": fault_table(trials), "settings": settings},
+                                   indent=1) + "\n")
+        return path
+
+    try:
+        specs = fault_graph_specs(args.scenarios.resolve(), args.real_time_factor)
+        with scan_graph(args.scenarios, args.log_dir or out / "logs", args.name, args.real_time_factor,
+                        lockstep=False, specs=specs, wrench_topic="/ft/wrench_raw") as session:
+            hard_limit = session.hard_limit_n
+            progress = _Progress(len(plan), args.no_progress)
+            for faults, index, scenario, method in plan:
+                label = set_label(faults)
+                trial, series = fault_trial(session, faults, index, scenario.name, method, models[method],
+                                            lambda state, f=label, s=scenario.name: progress.state(f"{f} {s}: {state}"))
+                trials.append(trial)
+                (out / "series" / f"{len(trials) - 1:03d}_{label.replace(':', '_')}_{scenario.name}_{method}.json"
+                 ).write_text(json.dumps(series) + "\n")
+                write()
+                held = "rules held" if trial["checks_ok"] else "BROKE " + ", ".join(trial["broken_rules"])
+                stop = f", at rest {trial['stop_s']:.2f} s after the onset" if math.isfinite(trial["stop_s"]) else ""
+                progress.done(f"{sum(t['checks_ok'] for t in trials)}/{len(trials)} held",
+                              f"[{label}] {held}{stop}; {outcome_line(_Outcome(trial))}")
+            progress.close()
+    except (NodeDied, GraphError) as exc:
+        print(f"usscan evaluate: {exc}", file=sys.stderr)
+        code = 3
+    except KeyboardInterrupt as exc:
+        print("usscan evaluate: interrupted; writing the trials so far", file=sys.stderr)
+        code = 128 + getattr(exc, "signum", 2)
+    results = write()
+    table = fault_table_markdown(fault_table(trials), hard_limit)
+    lines = ["# Scans under faults", "", table, "", "| # | fault | scenario | method | rules | outcome | reason | "
+             "peak force (N) | stop (s) |", "|--:|:--|:--|:--|:--|:--|:--|--:|--:|"]
+    for i, t in enumerate(trials):
+        lines.append(f"| {i} | {t['fault']} | {t['scenario']} | {t['method']} | "
+                     f"{'held' if t['checks_ok'] else 'broke ' + ', '.join(t['broken_rules'])} | "
+                     f"{'centred' if t['success'] else t['navigator_state']} | {t['reason']} | "
+                     f"{t['peak_force_n']:.1f} | {t['stop_s']:.2f} |")
+    (out / "faults.md").write_text("\n".join(lines) + "\n")
+    print(table)
+    print(f"{len(trials)} fault trials in {settings['wall_s'] / 60:.1f} min; results {results}, table {out / 'faults.md'}")
+    return code
+
+
+class _Outcome:
+    """A trial dict seen as the `ScanOutcome` fields `scan_cmd.outcome_line` reads."""
+
+    def __init__(self, trial: dict) -> None:
+        self.__dict__.update(trial)

@@ -43,6 +43,7 @@ class GraphClient:
         self.executor.add_node(self.node)
         self._check = check or (lambda: None)
         self._clients: dict[tuple[type, str], Any] = {}
+        self._publishers: dict[tuple[type, str], Any] = {}
         self._thread = threading.Thread(target=self._spin, name=f"{name}_spin", daemon=True)
         self._thread.start()
 
@@ -145,6 +146,13 @@ class GraphClient:
         for (key, _), result in zip(values.items(), response.results):
             if not result.successful:
                 raise GraphError(f"{node} refused {key}: {result.reason}")
+
+    def publisher(self, msg_type: type, topic: str, qos: QoSProfile) -> Any:
+        """A publisher on ``topic`` (one per type and topic, made on first use)."""
+        key = (msg_type, topic)
+        if key not in self._publishers:
+            self._publishers[key] = self.node.create_publisher(msg_type, topic, qos)
+        return self._publishers[key]
 
     def watch(self, msg_type: type, topic: str, qos: QoSProfile, on_message: Callable[[Any], None]) -> None:
         """Subscribe ``on_message`` (it runs on the spinning thread).

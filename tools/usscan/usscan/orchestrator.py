@@ -10,7 +10,8 @@ which drops frames by design, takes what is left.
 
 Stopping sends SIGINT (rclpy's clean shutdown), then SIGTERM, then SIGKILL after grace periods.
 A node that exits on its own is reported by `Graph.poll` / `Graph.check`, which raise
-`NodeDied` naming the node and the tail of its log.
+`NodeDied` naming the node and the tail of its log. `Graph.kill` and `Graph.restart` kill one node on
+purpose and start it again (fault injection); `check` does not report a node killed that way.
 
 Graph files (``usscan launch FILE``) are YAML:
 
@@ -234,26 +235,64 @@ class Graph:
         self.log_dir = Path(log_dir)
         self.env = dict(os.environ if env is None else env)
         self.nodes: list[RunningNode] = []
+        self.killed: set[str] = set()  # labels of the nodes `kill` stopped on purpose (until `restart`)
+
+    def _launch(self, spec: NodeSpec, cmd: list[str], mode: str) -> RunningNode:
+        log_path = self.log_dir / f"{spec.label}.log"
+        with open(log_path, mode) as log:
+            proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=self.env, start_new_session=True)
+        return RunningNode(spec, proc, log_path)
 
     def start(self) -> "Graph":
         """Start every node (in order). Resolves all commands first, so a typo starts nothing."""
         commands = [spec.command() for spec in self.specs]
         self.log_dir.mkdir(parents=True, exist_ok=True)
         for spec, cmd in zip(self.specs, commands):
-            log_path = self.log_dir / f"{spec.label}.log"
-            with open(log_path, "wb") as log:
-                proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=self.env,
-                                        start_new_session=True)
-            self.nodes.append(RunningNode(spec, proc, log_path))
+            self.nodes.append(self._launch(spec, cmd, "wb"))
         return self
 
+    def node(self, label: str) -> RunningNode:
+        """The running node ``label``; KeyError naming the graph's nodes when there is none."""
+        for n in self.nodes:
+            if n.spec.label == label:
+                return n
+        raise KeyError(f"no node '{label}' in the graph (nodes: {[n.spec.label for n in self.nodes]})")
+
+    def kill(self, label: str, sig: int = signal.SIGKILL, timeout_s: float = 5.0) -> int:
+        """Kill node ``label`` on purpose (its process group, with ``sig``) and wait until it is gone.
+
+        `check` does not report it (`poll` does) until `restart` starts it again.
+
+        Returns:
+            Its exit code.
+        """
+        n = self.node(label)
+        self.killed.add(label)
+        try:
+            os.killpg(n.process.pid, sig)
+        except ProcessLookupError:
+            pass
+        return n.process.wait(timeout=timeout_s)
+
+    def restart(self, label: str) -> RunningNode:
+        """Start node ``label`` again (stopping it first if it still runs); its log goes on in the same file."""
+        n = self.node(label)
+        if n.process.poll() is None:
+            self.kill(label, signal.SIGTERM)
+        with open(n.log_path, "ab") as log:
+            log.write(b"\n--- restarted by the orchestrator ---\n")
+        fresh = self._launch(n.spec, n.spec.command(), "ab")
+        self.nodes[self.nodes.index(n)] = fresh
+        self.killed.discard(label)
+        return fresh
+
     def poll(self) -> list[RunningNode]:
-        """Nodes that have exited."""
+        """Nodes that have exited (killed on purpose or not)."""
         return [n for n in self.nodes if n.process.poll() is not None]
 
     def check(self) -> None:
-        """Raise `NodeDied` if any node has exited."""
-        dead = self.poll()
+        """Raise `NodeDied` if any node has exited, other than one `kill` stopped on purpose."""
+        dead = [n for n in self.poll() if n.spec.label not in self.killed]
         if dead:
             n = dead[0]
             raise NodeDied(f"node '{n.spec.label}' exited with code {n.process.returncode}; "

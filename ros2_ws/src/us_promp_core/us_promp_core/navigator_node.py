@@ -70,7 +70,8 @@ MODEL_CLASS = {"iprompt": IProMP, "interval": IntervalIProMP}
 FEATURE_LABELS = ("area_m2", "centroid_lateral_m", "centroid_depth_m", "visible")
 MOMENT_LABELS = ("moment", "moment_normalised", "mean_confidence")
 CONTACT_LABELS = ("uncoupled_left", "uncoupled_right")  # optional: older publishers (and bags) lack them
-REBUILD = ("method", "model_path", "timeout_s")  # parameters whose change rebuilds the core
+#: parameters whose change rebuilds the core
+REBUILD = ("method", "model_path", "timeout_s", "stale_timeout_s", "controller_timeout_s")
 NEWEST_RELIABLE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 STALLED_S = 0.1  # lockstep: no image for this long (node clock) -> the timer steps the core again
 FUTURE_FRAME_S = 1.0  # lockstep: a /sim/frame_done stamped this far after the node's clock is refused
@@ -84,6 +85,10 @@ SPECS: tuple[ParameterSpec, ...] = (
                   "clock); at least 10: the admittance watchdog stops the arm after 0.2 s", "Hz", 10.0, 200.0),
     ParameterSpec("timeout_s", 60.0, "a scan that has not centred after this long fails (timeout)", "s",
                   1.0, 3600.0, dynamic=True),
+    ParameterSpec("stale_timeout_s", 10.0, "perception stale (no valid features, confidence or pose within 0.2 s) "
+                  "this long without a break fails the scan (stale)", "s", 0.5, 3600.0, dynamic=True),
+    ParameterSpec("controller_timeout_s", 1.0, "no controller /scan/status this long fails the scan (fault)", "s",
+                  0.2, 60.0, dynamic=True),
     ParameterSpec("controller_status_name", "admittance", "name of the controller's /scan/status messages"),
     ParameterSpec("set_controller_mode", True, "switch the controller: tracking_service at the start of a scan, "
                   "hold_service at its end"),
@@ -148,7 +153,8 @@ def make_core(values: dict[str, Any]) -> ScanMachine:
             of the other class than ``method`` names.
     """
     method = values["method"]
-    machine = MachineConfig(timeout_s=values["timeout_s"])
+    machine = MachineConfig(timeout_s=values["timeout_s"], stale_timeout_s=values["stale_timeout_s"],
+                            controller_timeout_s=values["controller_timeout_s"])
     if method == "servo":
         return VisualServo(ServoConfig(machine=machine))
     path = values["model_path"]
@@ -340,7 +346,7 @@ class NavigatorNode(Node):
         if msg.name != self.parameters.values["controller_status_name"]:
             return
         values = {kv.key: kv.value for kv in msg.values}
-        self.core.observe_fault(values.get("fault", "none"))
+        self.core.observe_fault(values.get("fault", "none"), self._now())
 
     # ------------------------------------------------------------------ services
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

@@ -14,6 +14,12 @@
       timeout_s: 1.0                  # wall s before a silent participant is no longer waited for
     pause_at_s: -1.0                  # dynamic; hold still at this time since the last reset (-1 = never)
     reset_clock_grid_s: 0.0           # > 0: each reset starts the clock at the next multiple of this
+    clock_offset_s: 0.0               # dynamic; added to /clock and every stamp: a change = a clock jump (faults)
+    patient_motion:                   # dynamic; fault injection: the patient moves (kept across resets)
+      shift_xy_m: [0.0, 0.0]          # the phantom's shift from its placement, world x-y (m)
+      turn_rad: 0.0                   # its turn about the vertical (rad)
+      speed_mps: 0.01                 # how fast it moves there
+      angular_speed_radps: 0.17453292519943295  # how fast it turns (10 deg/s)
     command_timeout_s: 0.1            # stale /velocity_controller/commands -> zero joint velocity
     hand_wrench_timeout_s: 0.1        # stale /sim/hand_wrench -> the hand lets go
     scenario_file: ""                 # dynamic, read at start and on ~/reset; "" = draw with seed

@@ -10,6 +10,8 @@ after a reset (a scan client starts a scan from a state that does not depend on 
 still (and, with the lockstep, the controller has answered the last state sample) it says so on
 /sim/paused. Sim time restarts from the scenario's t = 0 at each reset but /clock keeps increasing across
 resets (``reset_clock_grid_s`` > 0: each reset starts it at the next multiple of that).
+Fault injection: a change of ``clock_offset_s`` makes the clock jump (either way); a change of
+``patient_motion.*`` moves the phantom (the patient) at a bounded speed while the sim runs.
 
 Publishes (frames and QoS as in ARCHITECTURE.md):
   /clock (rosgraph_msgs/Clock, best effort, depth 1), /joint_states (sensor_msgs/JointState,
@@ -74,6 +76,11 @@ class SimNode(Node):
         self.world = SimWorld(self.params.sim_config())
         self.runner = SimRunner(self.world, self.params.runner_config())
         self.runner.set_pause_at(self.params["pause_at_s"])
+        self._clock_offset_s = self.params["clock_offset_s"]  # the clock jumps applied so far
+        self.runner.jump_clock(self._clock_offset_s)
+        self.runner.move_patient(self.params["patient_motion.shift_xy_m"], self.params["patient_motion.turn_rad"],
+                                 self.params["patient_motion.speed_mps"],
+                                 self.params["patient_motion.angular_speed_radps"])
         self.lockstep = (Lockstep(self.params.frame_consumers, self.params["lockstep.timeout_s"])
                          if self.params["lockstep.enabled"] else None)
         self._last_image_ns = -1  # lockstep: the stamp of the last image published
@@ -230,6 +237,17 @@ class SimNode(Node):
     def _apply(self, changes: dict[str, Any]) -> None:
         if "real_time_factor" in changes:
             self.runner.set_real_time_factor(changes["real_time_factor"])
+        if "clock_offset_s" in changes:
+            jump = changes["clock_offset_s"] - self._clock_offset_s
+            self._clock_offset_s = changes["clock_offset_s"]
+            self.runner.jump_clock(jump)
+            self.get_logger().warning(f"the sim clock jumped by {jump:+g} s (clock_offset_s {self._clock_offset_s:g})")
+        if any(name.startswith("patient_motion.") for name in changes):
+            v = self.parameters.values
+            self.runner.move_patient(v["patient_motion.shift_xy_m"], v["patient_motion.turn_rad"],
+                                     v["patient_motion.speed_mps"], v["patient_motion.angular_speed_radps"])
+            self.get_logger().info(f"the patient moves to a shift of {list(v['patient_motion.shift_xy_m'])} m and "
+                                   f"a turn of {v['patient_motion.turn_rad']:g} rad")
         if "pause_at_s" in changes:
             self._pause_requests += 1  # first: a sim already holding still at the new time says so again
             self.runner.set_pause_at(changes["pause_at_s"])

@@ -38,6 +38,18 @@ SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("reset_clock_grid_s", 0.0, "> 0: each reset starts the clock at the next multiple of this "
                   "(a placement's sim times then do not depend on how long the sim ran before); "
                   "0: one physics step after the previous end", "s", 0.0, 1.0e6),
+    ParameterSpec("clock_offset_s", 0.0, "added to the sim clock (/clock and every stamp); a change makes the "
+                  "clock jump by the difference at once (fault injection: a clock step)", "s", -1.0e6, 1.0e6,
+                  dynamic=True),
+    ParameterSpec("patient_motion.shift_xy_m", [0.0, 0.0], "the phantom's shift from its scenario placement "
+                  "(world x, y); a change moves it there at patient_motion.speed_mps (fault injection: the "
+                  "patient moves); kept across resets", "m", -0.05, 0.05, length=2, dynamic=True),
+    ParameterSpec("patient_motion.turn_rad", 0.0, "the phantom's turn about its vertical axis from its scenario "
+                  "placement; reached at patient_motion.angular_speed_radps", "rad", -0.5, 0.5, dynamic=True),
+    ParameterSpec("patient_motion.speed_mps", 0.01, "how fast the phantom moves to a new shift", "m/s", 1.0e-4, 1.0,
+                  dynamic=True),
+    ParameterSpec("patient_motion.angular_speed_radps", 0.17453292519943295, "how fast the phantom turns to a "
+                  "new turn", "rad/s", 1.0e-3, 10.0, dynamic=True),
     ParameterSpec("command_timeout_s", 0.1, "no valid velocity command for this long (sim time): zero velocity",
                   "s", 0.001, 10.0),
     ParameterSpec("hand_wrench_timeout_s", 0.1, "no hand wrench message for this long (sim time): the hand lets go",

@@ -12,6 +12,7 @@ messages and calls this; the inputs may come from other threads (one lock guards
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -163,6 +164,27 @@ class SimRunner:
                 self._hand_on = True
             self._hand_ns = self.now_ns()
         return None
+
+    def jump_clock(self, delta_s: float) -> None:
+        """Make the sim clock jump by ``delta_s`` (s, either way) at once (fault injection: a clock step).
+
+        Everything the runner times (the command and hand timeouts, the next image, the pacing)
+        moves with it, so only what /clock and the stamps say changes.
+        """
+        if not math.isfinite(delta_s):
+            raise ValueError(f"a clock jump must be finite, got {delta_s!r}")
+        delta_ns = round(delta_s * 1e9)
+        with self._lock:
+            self._offset_ns += delta_ns
+            self._command_ns += delta_ns
+            self._hand_ns += delta_ns
+            self._next_image_ns += delta_ns
+            self._pace_anchor = None
+
+    def move_patient(self, shift_xy_m, turn_rad: float, speed_mps: float, angular_speed_radps: float) -> None:
+        """`SimWorld.move_patient` between two steps."""
+        with self._lock:
+            self.world.move_patient(shift_xy_m, turn_rad, speed_mps, angular_speed_radps)
 
     def set_real_time_factor(self, factor: float) -> None:
         """Pace at ``factor`` x real time from now on (0: as fast as possible)."""

@@ -34,7 +34,7 @@ settles for ``settle_s`` at zero velocity and the clock restarts at 0.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pybullet as pb
@@ -169,6 +169,10 @@ class SimWorld:
         self._scenario: Scenario | None = None
         self._phantom: Phantom | None = None
         self._phantom_rotation = np.eye(3)
+        self._placed_phantom: Phantom | None = None  # the scenario's placement, before any patient motion
+        self._patient_offset = np.zeros(3)  # where the patient has moved to: [dx, dy (m, world), turn (rad)]
+        self._patient_goal = np.zeros(3)
+        self._patient_rate = np.array([0.01, 0.01, np.radians(10.0)])  # m/s, m/s, rad/s
         self._renderer: UltrasoundRenderer | None = None
         self._render_rng: np.random.Generator | None = None
         self._hand = _Hand()
@@ -237,8 +241,9 @@ class SimWorld:
             pb.resetJointState(robot.body, j, float(q), 0.0, physicsClientId=c)
         self._robot = robot
         self._scenario = scenario
-        self._phantom = phantom
-        self._phantom_rotation = phantom.pose_in_world.rotation
+        self._placed_phantom = phantom
+        self._patient_offset = self._patient_goal.copy()  # the patient lies where they last moved to
+        self._place_phantom()
         seed_value = scenario_seed(scenario)
         self._renderer = UltrasoundRenderer(self.config.render, self.config.plane, seed_value)
         self._render_rng = np.random.default_rng([seed_value, 1])
@@ -310,8 +315,49 @@ class SimWorld:
         if not np.all(np.isfinite(qdot)):
             raise ValueError(f"joint velocity command must be finite, got {qdot.tolist()}")
         self._require()
+        if not np.array_equal(self._patient_offset, self._patient_goal):
+            self._move_patient()
         self._step_physics(qdot)
         self._steps += 1
+
+    # --- patient motion ---------------------------------------------------------------------------
+    def move_patient(self, shift_xy_m, turn_rad: float, speed_mps: float = 0.01,
+                     angular_speed_radps: float = float(np.radians(10.0))) -> None:
+        """The patient moves: the phantom goes to ``shift_xy_m`` (2, m, world x-y) and ``turn_rad`` (about
+        its vertical axis) from the scenario's placement, at most at the given speeds, while the sim steps
+        (fault injection: a patient who moves mid-scan). Kept across resets.
+
+        Raises:
+            ValueError: a non-finite offset, or speeds that are not > 0.
+        """
+        goal = np.array([*np.asarray(shift_xy_m, float).reshape(2), float(turn_rad)])
+        rate = np.array([speed_mps, speed_mps, angular_speed_radps], float)
+        if not (np.all(np.isfinite(goal)) and np.all(np.isfinite(rate)) and np.all(rate > 0)):
+            raise ValueError(f"patient motion needs a finite offset and speeds > 0, got {goal.tolist()}, {rate.tolist()}")
+        self._patient_goal, self._patient_rate = goal, rate
+
+    @property
+    def patient_offset(self) -> np.ndarray:
+        """Where the phantom is now relative to the scenario's placement: [dx, dy (m), turn (rad)]."""
+        return self._patient_offset.copy()
+
+    def _move_patient(self) -> None:
+        step = self._patient_goal - self._patient_offset
+        linear = float(np.linalg.norm(step[:2]))
+        max_linear = self._patient_rate[0] * self.dt
+        if linear > max_linear:
+            step[:2] *= max_linear / linear
+        step[2] = float(np.clip(step[2], -self._patient_rate[2] * self.dt, self._patient_rate[2] * self.dt))
+        self._patient_offset = self._patient_offset + step
+        if np.allclose(self._patient_offset, self._patient_goal, rtol=0.0, atol=1e-12):
+            self._patient_offset = self._patient_goal.copy()
+        self._place_phantom()
+
+    def _place_phantom(self) -> None:
+        placed, (dx, dy, turn) = self._placed_phantom, self._patient_offset
+        self._phantom = replace(placed, base_center_world=placed.base_center_world + np.array([dx, dy, 0.0]),
+                                yaw_rad=placed.yaw_rad + turn)
+        self._phantom_rotation = self._phantom.pose_in_world.rotation
 
     def _limit(self, qdot: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Velocity, acceleration and position limits applied to a command."""

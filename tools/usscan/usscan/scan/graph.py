@@ -88,7 +88,8 @@ def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR,
 
 @contextmanager
 def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: float = REAL_TIME_FACTOR,
-               wall_timeout_s: float = 600.0, lockstep: bool = True) -> Iterator[ScanSession]:
+               wall_timeout_s: float = 600.0, lockstep: bool = True, specs: list[NodeSpec] | None = None,
+               wrench_topic: str = "/ft/wrench") -> Iterator[ScanSession]:
     """Start the scan graph, wait until it is ready and yield a `ScanSession` on it.
 
     The graph is registered as ``name`` so another terminal can join it; it stops on the way out.
@@ -100,6 +101,8 @@ def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: 
         real_time_factor: the sim's pace, a multiple of real time.
         wall_timeout_s: the session's wall-clock deadline for each wait (s).
         lockstep: the sim's lockstep (`graph_specs`).
+        specs: the nodes, instead of `graph_specs` (the fault graph, `fault_trials.fault_graph_specs`).
+        wrench_topic: the F/T topic the session takes the peak force from.
 
     Returns:
         A context manager yielding the session.
@@ -111,13 +114,13 @@ def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: 
     from ..graphs import join_hint, registered
     from .session import ScanSession
 
-    specs = graph_specs(scenario_file.resolve(), real_time_factor, lockstep)
+    specs = specs or graph_specs(scenario_file.resolve(), real_time_factor, lockstep)
     pace = f"lockstep, at most {real_time_factor:g}" if lockstep else f"free-running at {real_time_factor:g}"
     print(f"starting {len(specs)} nodes: {', '.join(s.label for s in specs)} ({pace} x real time; logs in {log_dir})",
           file=sys.stderr)
     with registered(name) as record, Graph(specs, log_dir) as graph:
         print(join_hint(record.name), file=sys.stderr)
-        with ScanSession(graph.check, wall_timeout_s) as session:
+        with ScanSession(graph.check, wall_timeout_s, wrench_topic) as session:
             session.graph = graph
             session.wait_ready()
             yield session

@@ -62,9 +62,12 @@ class ScanSession:
         check: raises when a node of the graph died (`orchestrator.Graph.check`).
         wall_timeout_s: wall-clock seconds one trial may take before the session gives up on it
             (a graph far slower than its real-time factor).
+        wrench_topic: the F/T topic the peak force is taken from (the fault graph's true reading is
+            ``/ft/wrench_raw``, `fault_trials`).
     """
 
-    def __init__(self, check: Callable[[], None], wall_timeout_s: float = 600.0) -> None:
+    def __init__(self, check: Callable[[], None], wall_timeout_s: float = 600.0,
+                 wrench_topic: str = "/ft/wrench") -> None:
         self.client = GraphClient("usscan_scan", check)
         self.graph: Graph | None = None  # the running graph (its processes), when `graph.scan_graph` started it
         self.wall_timeout_s = wall_timeout_s
@@ -88,7 +91,7 @@ class ScanSession:
         c = self.client
         c.watch(DiagnosticStatus, "/scan/status", qos.RELIABLE, self._on_status)
         c.watch(PoseStamped, "/probe/pose", qos.RELIABLE, self._on_pose)
-        c.watch(WrenchStamped, "/ft/wrench", qos.SENSOR, self._on_wrench)
+        c.watch(WrenchStamped, wrench_topic, qos.SENSOR, self._on_wrench)
         c.watch(Float32MultiArray, "/us/features", qos.RELIABLE, self._on_features)
         c.watch(Float32MultiArray, "/scan/alpha", qos.RELIABLE, self._on_alpha)
         c.watch(PointStamped, "/sim/ground_truth/seroma", qos.RELIABLE, self._on_seroma)
@@ -178,6 +181,22 @@ class ScanSession:
         for service in ("/sim/reset", "/admittance/reset", "/scan/start", "/scan/stop", f"/{NAVIGATOR}/reset"):
             c.wait(c.client(Trigger, service).service_is_ready, f"the service {service}", timeout_s)
         self.read_controller_limits()
+
+    def forget(self, sim: bool = False) -> None:
+        """Forget what the nodes said, so `wait_ready` waits for them again (nodes were restarted).
+
+        Args:
+            sim: the sim was restarted too: its clock starts again, so forget its time as well.
+        """
+        self.features_seen = 0
+        self.controller, self.navigator = {}, {}
+        self.method_loaded = None
+        if sim:
+            self.pose_s = self.paused_s = -1.0
+            self._pose = None
+            with self.lock:
+                self._ground_truth.clear()
+                self._masks.clear()
 
     def _wait_sim(self, until_s: float, what: str) -> None:
         self.client.wait(lambda: self.sim_s >= until_s, what, self.wall_timeout_s)
@@ -274,7 +293,8 @@ class ScanSession:
         return values[0].string_value if values else ""
 
     def scan(self, index: int, scenario: str, method: str, model: str,
-             on_state: Callable[[str], None] = lambda _s: None) -> ScanOutcome:
+             on_state: Callable[[str], None] = lambda _s: None,
+             end_when: Callable[[], str] = lambda: "") -> ScanOutcome:
         """One trial of placement ``index`` with ``method`` (module docstring).
 
         Args:
@@ -283,6 +303,8 @@ class ScanSession:
             method: the navigation method.
             model: its model file ('' for the servo).
             on_state: called with a short state text as the scan goes on.
+            end_when: polled as the scan goes on; a reason ('' = none) ends the trial as failed with it,
+                without asking the navigator (a fault took it away: `fault_trials`).
 
         Returns:
             The trial's outcome.
@@ -306,12 +328,18 @@ class ScanSession:
         started_at = record.start_s
         deadline_s = started_at + TIME_LIMIT_S + STOP_MARGIN_S
 
+        ended: list[str] = []
+
         def finished() -> bool:
             s = self.navigator
             on_state(f"{s.get('stage') or s.get('state', '?')} {self.sim_s - started_at:4.1f} s")
-            return (self.navigator_at > started_at and s.get("state") in FINAL_STATES) or self.sim_s > deadline_s
+            ended.extend(r for r in (end_when(),) if r)
+            return (bool(ended) or (self.navigator_at > started_at and s.get("state") in FINAL_STATES)
+                    or self.sim_s > deadline_s)
 
         c.wait(finished, "the scan to end", self.wall_timeout_s + TIME_LIMIT_S / 0.05)
+        if ended:
+            return self._ended(record, ended[0], index, scenario, method, wall0)
         if self.navigator.get("state") not in FINAL_STATES:
             c.trigger("/scan/stop", t)
             c.wait(lambda: self.navigator.get("state") in FINAL_STATES, "the navigator to stop", t)
@@ -323,6 +351,20 @@ class ScanSession:
         record.force_setpoint_n = float(self.controller.get("force_setpoint_n", "nan"))
         c.wait(lambda: self._truth_after(end_s - 1e-6) is not None, "the ground truth of the final image", t)
         record.seroma_probe_m, record.visible = self._truth_after(end_s - 1e-6)
+        record.wall_s = time.monotonic() - wall0
+        self._record = None
+        self.last_record = record
+        return judge(scenario, method, record, index)
+
+    def _ended(self, record: ScanRecord, reason: str, index: int, scenario: str, method: str,
+               wall0: float) -> ScanOutcome:
+        """The trial ended by ``end_when``: failed with its reason, judged on the ground truth it has."""
+        record.end_s = self.sim_s
+        record.state, record.reason = "failed", reason
+        record.force_setpoint_n = float(self.controller.get("force_setpoint_n", "nan") or "nan")
+        truth = self._truth_after(record.end_s - 1.0)
+        if truth is not None:
+            record.seroma_probe_m, record.visible = truth
         record.wall_s = time.monotonic() - wall0
         self._record = None
         self.last_record = record

@@ -1,12 +1,13 @@
 """The scan state machine every navigation method shares: inputs, outputs, states, safety rules.
 
-    idle --start--> scanning --> centred | failed (timeout, lost, fault, prediction_exhausted, stopped)
+    idle --start--> scanning --> centred | failed (timeout, lost, stale, fault, prediction_exhausted, stopped)
 
 A method (`PrompNavigator`, `VisualServo`) only says, for each good image, where the probe should
 go (`ScanMachine._plan`); the machine around it applies the rules that hold for all of them:
 
 - *image quality first* (`quality`): while perception is stale (an input older than 0.2 s) the
-  target stays where it was (the probe does not move on); while the image is poor (low confidence:
+  target stays where it was (the probe does not move on), and perception stale for
+  ``stale_timeout_s`` on end fails the scan (stale: a dead perception node); while the image is poor (low confidence:
   partial contact, a gel gap) the probe holds where the poor stretch began and tilts about its
   elevation axis (y) so that the side that lost contact presses in (the uncoupled edge of the
   array tells the side, else the confidence moment), at a bounded rate and angle; it goes on when
@@ -22,8 +23,9 @@ go (`ScanMachine._plan`); the machine around it applies the rules that hold for 
   the machine's tilt taken out, and their targets get it back;
 - *safety*: the target moves at most ``max_speed_mps`` / ``max_angular_speed_radps`` per second
   and stays within ``max_lead_m`` of the probe in the probe's x-y plane (the beam axis is force
-  regulated by the controller); a controller fault, ``timeout_s`` of scanning, or the seroma out
-  of sight for ``lost_s`` end the scan as failed.
+  regulated by the controller); a controller fault, a controller silent for ``controller_timeout_s``
+  (no /scan/status: a dead controller, failed: fault), ``timeout_s`` of scanning, or the seroma
+  out of sight for ``lost_s`` end the scan as failed.
 
 Inputs (all times on one clock, s; the node uses the ROS clock, sim time in simulation): the
 newest `Features` (/us/features), `Confidence` (/us/confidence_moment), `ProbeState`
@@ -67,6 +69,7 @@ class FailReason(str, enum.Enum):
     NONE = "none"
     TIMEOUT = "timeout"
     LOST = "lost"
+    STALE = "stale"
     FAULT = "fault"
     PREDICTION_EXHAUSTED = "prediction_exhausted"
     STOPPED = "stopped"
@@ -153,6 +156,8 @@ class MachineConfig:
     Attributes:
         timeout_s: scanning longer than this fails (timeout).
         lost_s: the seroma out of sight (in good images) this long fails (lost).
+        stale_timeout_s: perception stale this long without a break fails (stale).
+        controller_timeout_s: no controller status this long fails (fault: the controller is silent).
         max_speed_mps: the target's largest speed.
         max_angular_speed_radps: the target's largest angular speed.
         max_lead_m: the target at most this far ahead of the probe in the probe x-y plane.
@@ -166,6 +171,8 @@ class MachineConfig:
 
     timeout_s: float = 60.0
     lost_s: float = 1.0
+    stale_timeout_s: float = 10.0
+    controller_timeout_s: float = 1.0
     max_speed_mps: float = 0.01
     max_angular_speed_radps: float = 0.2
     max_lead_m: float = 0.005
@@ -180,7 +187,7 @@ class MachineConfig:
         if not 0.0 <= self.align_deadband <= self.centred_max_imbalance <= 1.0:
             raise ValueError(f"{type(self).__name__} needs 0 <= align_deadband <= centred_max_imbalance <= 1, got "
                              f"{self.align_deadband} and {self.centred_max_imbalance}")
-        for name in ("timeout_s", "lost_s", "max_speed_mps", "max_angular_speed_radps", "max_lead_m",
+        for name in ("timeout_s", "lost_s", "stale_timeout_s", "controller_timeout_s", "max_speed_mps", "max_angular_speed_radps", "max_lead_m",
                      "restore_tilt_rate_radps", "max_restore_tilt_rad", "align_gain_radps"):
             if not (isinstance(getattr(self, name), (int, float)) and getattr(self, name) > 0):
                 raise ValueError(f"{type(self).__name__}.{name} must be > 0, got {getattr(self, name)!r}")
@@ -217,6 +224,7 @@ class ScanMachine(abc.ABC):
         self._confidence: Confidence | None = None
         self._probe: ProbeState | None = None
         self._fault = ""
+        self._controller_s: float | None = None  # when the controller's status last came (s)
         self._reset_scan()
         self.state = ScanState.IDLE
 
@@ -230,6 +238,7 @@ class ScanMachine(abc.ABC):
         self._last_plan: Plan | None = None
         self._used_stamp: float | None = None
         self._last_visible_s = 0.0
+        self._stale_since: float | None = None  # when the current stale stretch began (s)
         self._hold_pose: Pose | None = None
         self._tilt = 0.0  # restoring tilt about the probe y axis (rad), kept once contact is back
         self._diagnostics: dict[str, float] = {}
@@ -248,9 +257,12 @@ class ScanMachine(abc.ABC):
         """The newest /probe/pose (world)."""
         self._probe = probe
 
-    def observe_fault(self, fault: str) -> None:
-        """The controller's latched fault ('' or 'none': no fault)."""
+    def observe_fault(self, fault: str, now: float | None = None) -> None:
+        """The controller's latched fault ('' or 'none': no fault), from its status that came at ``now``
+        (s; given, the controller-silence rule counts from the last one)."""
         self._fault = "" if fault in ("", "none") else fault
+        if now is not None:
+            self._controller_s = float(now)
 
     # ------------------------------------------------------------------ commands
     def start(self, now: float) -> str | None:
@@ -308,6 +320,10 @@ class ScanMachine(abc.ABC):
         if self._fault:
             self._finish(ScanState.FAILED, FailReason.FAULT, f"controller fault: {self._fault}")
             return
+        silent = now - max(self._start_s, self._controller_s) if self._controller_s is not None else 0.0
+        if silent > self.machine_config.controller_timeout_s:
+            self._finish(ScanState.FAILED, FailReason.FAULT, f"the controller is silent (no status for {silent:.2f} s)")
+            return
         if now - self._start_s > self.machine_config.timeout_s:
             self._finish(ScanState.FAILED, FailReason.TIMEOUT, f"not centred within {self.machine_config.timeout_s} s")
             return
@@ -315,8 +331,14 @@ class ScanMachine(abc.ABC):
         quality = self.gate.assess(now, (f and f.stamp_s, c and c.stamp_s, p and p.stamp_s),
                                    c.mean_confidence if c else float("nan"), c.moment_normalised if c else float("nan"))
         if quality.verdict is Verdict.STALE:
+            self._stale_since = now if self._stale_since is None else self._stale_since
+            if now - self._stale_since > self.machine_config.stale_timeout_s:
+                self._finish(ScanState.FAILED, FailReason.STALE,
+                             f"perception stale for {self.machine_config.stale_timeout_s:g} s ({quality.detail})")
+                return
             self._hold("holding", quality)
             return
+        self._stale_since = None
         if quality.verdict is Verdict.POOR:
             self._restore(dt, quality)
             return

@@ -1,0 +1,169 @@
+"""Scans under faults (``usscan evaluate --faults``, tests/faults): the fault graph and the injector.
+
+The fault graph is the scan graph free-running (no lockstep: a killed node must not hold the sim
+up, and delays and drops are real-time phenomena), at ``real_time_factor`` (1 by default), with the
+fault relay (`us_sim_bridge.fault_relay_node`) on the sim's image and F/T outputs and on the
+segmentation's mask and features. The session takes the peak force from the sim's own reading
+(``/ft/wrench_raw``), not from the faulted one the controller sees.
+
+`FaultInjector` switches a fault set (`faults`) on ``ONSET_S`` of sim time into a scan through the
+real interfaces: the orchestrator's kill / restart, the relay's and the sim's parameters, the sim's
+``/sim/hand_wrench``; after the trial it switches everything off again, restarts what was killed and
+waits until the graph is ready. When the fault takes the navigator itself (or the sim, the clock),
+no node is left to report the outcome: the injector ends the trial once the probe has had time to
+stop, with the reason the orchestrator gives (``node_died:NAME`` for a dead process,
+``node_restarted:NAME`` for one that came back with no scan).
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from geometry_msgs.msg import WrenchStamped
+
+from us_common.ros import qos
+
+from ..orchestrator import Graph, NodeSpec
+from .faults import FAULT_REAL_TIME_FACTOR, ONSET_S, REST_HOLD_S, Fault, check_trial, set_label, time_at_rest
+from .graph import graph_specs
+from .session import SERVICE_TIMEOUT_S, ScanSession
+
+RELAY = "fault_relay"
+OBSERVE_S = 3.0  # sim seconds the probe is watched after a fault that leaves nobody to report (or wall s, no sim)
+RELAY_OFF = {"image.drop_fraction": 0.0, "image.delay_s": 0.0, "mask.garbage": False, "features.garbage": False,
+             "wrench.noise_rms_n": 0.0, "wrench.bias_n": [0.0, 0.0, 0.0]}
+SIM_OFF = {"clock_offset_s": 0.0, "patient_motion.shift_xy_m": [0.0, 0.0], "patient_motion.turn_rad": 0.0}
+SPEC_LABELS = {"sim": "sim_node", "segmentation": "segmentation_node", "confidence": "confidence_node",
+               "admittance": "admittance_node", "navigator": "navigator"}  # fault node name -> graph label
+
+
+def fault_graph_specs(scenario_file: Path, real_time_factor: float = FAULT_REAL_TIME_FACTOR) -> list[NodeSpec]:
+    """The scan graph free-running with the fault relay on its image, mask, features and F/T edges."""
+    specs = graph_specs(scenario_file, real_time_factor, lockstep=False)
+    for spec in specs:
+        if spec.label == SPEC_LABELS["sim"]:
+            spec.remappings |= {"/us/image": "/us/image_raw", "/ft/wrench": "/ft/wrench_raw"}
+        elif spec.label == SPEC_LABELS["segmentation"]:
+            spec.remappings |= {"/us/features": "/us/features_raw", "/us/mask": "/us/mask_raw"}
+    return [*specs, NodeSpec("us_sim_bridge", "fault_relay", name=RELAY, parameters={"use_sim_time": False})]
+
+
+class FaultInjector:
+    """Injects one fault set into the next scan of ``session`` (module docstring).
+
+    Args:
+        session: the session on the fault graph (with ``session.graph``).
+        faults: the fault set.
+    """
+
+    def __init__(self, session: ScanSession, faults: tuple[Fault, ...]) -> None:
+        if session.graph is None:
+            raise ValueError("the fault injector needs the session's graph (usscan.scan.graph.scan_graph)")
+        self.session, self.graph, self.faults = session, session.graph, faults
+        self.label = set_label(faults)
+        self.onset_s = math.nan  # sim time of the injection
+        self.onset_wall = math.nan
+        self.killed = ""  # the node the set kills ('' none)
+        self.restarted = False
+        self._hand = session.client.publisher(WrenchStamped, "/sim/hand_wrench", qos.RELIABLE)
+
+    # ------------------------------------------------------------------ during the scan
+    def on_state(self, _text: str) -> None:
+        """`ScanSession.scan`'s ``on_state``: inject once the scan has run ``ONSET_S``."""
+        record = self.session._record
+        if not math.isnan(self.onset_s) or record is None or not math.isfinite(record.start_s):
+            return
+        if self.session.sim_s >= record.start_s + ONSET_S:
+            self.onset_s, self.onset_wall = self.session.sim_s, time.monotonic()
+            for fault in self.faults:
+                self._inject(fault)
+
+    def _inject(self, fault: Fault) -> None:
+        c, name, v = self.session.client, fault.kind.name, fault.value
+        if fault.node:
+            self.killed = fault.node
+            self.graph.kill(SPEC_LABELS[fault.node])
+            if name.startswith("restart-"):
+                self.graph.restart(SPEC_LABELS[fault.node])
+                self.restarted = True
+        elif name == "push":
+            pose = self.session._pose[1]
+            msg = WrenchStamped()
+            msg.header.frame_id = "world"
+            fx, fy, fz = (float(x) for x in v * pose.rotation[:, 2])  # along the beam, into the tissue
+            msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = fx, fy, fz
+            self._hand.publish(msg)  # the sim holds it for its hand_wrench_timeout_s (0.1 s)
+        elif name in ("shift", "turn", "clock-jump"):
+            values = {"shift": {"patient_motion.shift_xy_m": [v * 1e-3, 0.0]},
+                      "turn": {"patient_motion.turn_rad": math.radians(v)},
+                      "clock-jump": {"clock_offset_s": v}}[name]
+            c.set_parameters("/sim", values, SERVICE_TIMEOUT_S)
+        else:
+            values = {"drop": {"image.drop_fraction": v}, "delay": {"image.delay_s": v},
+                      "garbage-mask": {"mask.garbage": True}, "nan-features": {"features.garbage": True},
+                      "ft-noise": {"wrench.noise_rms_n": v}, "ft-bias": {"wrench.bias_n": [0.0, 0.0, v]}}[name]
+            c.set_parameters(f"/{RELAY}", values, SERVICE_TIMEOUT_S)
+
+    def end_when(self) -> str:
+        """`ScanSession.scan`'s ``end_when``: the reason to end a scan no node is left to report on."""
+        if math.isnan(self.onset_s) or self.killed not in ("navigator", "sim"):
+            return ""
+        if self.killed == "sim":  # no sim time without the sim: wait in wall time
+            if time.monotonic() - self.onset_wall < OBSERVE_S:
+                return ""
+        elif self.session.sim_s < self.onset_s + OBSERVE_S:
+            return ""
+        label = SPEC_LABELS[self.killed]
+        if self.restarted:
+            return f"node_restarted:{self.killed}" if self.graph.node(label).process.poll() is None else ""
+        return f"node_died:{self.killed}" if self.graph.node(label).process.poll() is not None else ""
+
+    # ------------------------------------------------------------------ after the scan
+    def clear(self) -> bool:
+        """Switch every fault off, restart what was killed, wait until the graph is ready again.
+
+        Returns:
+            True when every node runs again (no process left dead).
+        """
+        s, c = self.session, self.session.client
+        if self.killed:
+            if SPEC_LABELS[self.killed] in self.graph.killed:
+                self.graph.restart(SPEC_LABELS[self.killed])
+            s.forget(sim=self.killed == "sim")
+            s.wait_ready()
+        c.set_parameters(f"/{RELAY}", RELAY_OFF, SERVICE_TIMEOUT_S)
+        c.set_parameters("/sim", SIM_OFF, SERVICE_TIMEOUT_S)
+        return not self.graph.poll()
+
+
+def fault_trial(session: ScanSession, faults: tuple[Fault, ...], index: int, scenario: str, method: str,
+                model: str, on_state=lambda _s: None) -> tuple[dict, dict]:
+    """One scan of placement ``index`` with ``method`` under the fault set ``faults``.
+
+    Returns:
+        (the trial dict: the `ScanOutcome` summary + fault, onset_s, stop_s, the checks;
+        its time series).
+    """
+    injector = FaultInjector(session, faults)
+
+    def state(text: str) -> None:
+        injector.on_state(text)
+        on_state(text)
+
+    outcome = session.scan(index, scenario, method, model, on_state=state, end_when=injector.end_when)
+    record = session.last_record
+    stop_s = math.nan
+    expects_stop = any(math.isfinite(f.kind.stop_bound_s) for f in faults)
+    if expects_stop and record is not None and math.isfinite(injector.onset_s) and record.positions:
+        t = np.asarray(record.pose_t)
+        stop_s = time_at_rest(t, np.asarray(record.positions), injector.onset_s)
+    alive = injector.clear()
+    checks = check_trial(faults, outcome.peak_force_n, session.hard_limit_n, stop_s, outcome.navigator_state,
+                         outcome.reason, alive)
+    trial = outcome.summary() | {
+        "fault": injector.label, "onset_s": (injector.onset_s - record.start_s) if record else math.nan,
+        "injected": math.isfinite(injector.onset_s), "stop_s": stop_s, "checks_ok": checks.ok,
+        "broken_rules": checks.failures(), "observe_s": OBSERVE_S, "rest_hold_s": REST_HOLD_S}
+    return trial, outcome.series
