@@ -280,7 +280,7 @@ class Graph:
         if n.process.poll() is None:
             self.kill(label, signal.SIGTERM)
         with open(n.log_path, "ab") as log:
-            log.write(b"\n--- restarted by the orchestrator ---\n")
+            log.write(f"\n--- restarted by the orchestrator at {time.time():.3f} (wall clock, s) ---\n".encode())
         fresh = self._launch(n.spec, n.spec.command(), "ab")
         self.nodes[self.nodes.index(n)] = fresh
         self.killed.discard(label)

@@ -187,3 +187,36 @@ def test_config_is_checked():
     with pytest.raises(ValueError, match="align_deadband"):
         MachineConfig(align_deadband=0.1, centred_max_imbalance=0.05)
     assert math.isclose(MachineConfig().quality.max_age_s, 0.2)
+
+
+def test_perception_stale_for_the_stale_timeout_fails_the_scan():
+    machine, pose = started(MachineConfig(stale_timeout_s=2.0))
+    feed(machine, 0.1, pose)
+    t = 0.1
+    while t < 2.6:  # the features stop coming (a dead segmentation node); the pose still comes
+        t += 0.05
+        machine.observe_probe(ProbeState(t, pose))
+        out = machine.step(t)
+        if t < 0.1 + 0.2 + 2.0:  # stale after 0.2 s, failed 2 s after that
+            assert out.state is ScanState.SCANNING, t
+    assert out.state is ScanState.FAILED and out.reason is FailReason.STALE
+    # a stretch that ends in time does not count towards the next
+    machine, pose = started(MachineConfig(stale_timeout_s=2.0))
+    for t0 in (0.1, 2.0, 3.9):
+        feed(machine, t0, pose)
+        machine.observe_probe(ProbeState(t0 + 1.8, pose))
+        assert machine.step(t0 + 1.8).state is ScanState.SCANNING
+
+
+def test_a_silent_controller_fails_the_scan_as_a_fault():
+    machine, pose = started(MachineConfig(controller_timeout_s=0.5))
+    t = 0.06
+    for k in range(20):  # statuses every 0.1 s: fine
+        t += 0.1
+        machine.observe_fault("none", t)
+        assert feed(machine, t, pose).state is ScanState.SCANNING
+    while t < t + 0.45 and machine.state is ScanState.SCANNING and t < 3.0:
+        t += 0.05
+        out = feed(machine, t, pose)
+    assert out.state is ScanState.FAILED and out.reason is FailReason.FAULT and "silent" in out.detail
+    assert t == pytest.approx(2.06 + 0.55, abs=0.06)

@@ -220,3 +220,22 @@ def test_run_holds_still_at_the_pause_time_and_goes_on_when_it_moves():
     held = []  # while it holds still, `run` says so every loop
     r.run(lambda: len(held) >= 2, outputs.append, lambda: held.append(r.now_ns()))
     assert world.step_count == 0 and held == [r.now_ns()] * 2
+
+
+def test_a_clock_jump_moves_the_stamps_but_not_the_timeouts_or_the_image_schedule():
+    world = FakeWorld()
+    r = runner(world, command_timeout_s=0.01)  # 5 steps; images every 5 steps
+    r.step()
+    r.set_command(np.ones(7))
+    for jump_s, sign in ((5.0, 1), (-7.0, -1)):
+        before = r.now_ns()
+        r.jump_clock(jump_s)
+        assert r.now_ns() - before == round(jump_s * 1e9)
+    outputs = [r.step() for _ in range(10)]
+    moving = [bool(np.any(c)) for c in world.commands[1:]]
+    assert moving == [True] * 6 + [False] * 4  # fresh for 10 ms of steps after it came, jumps or not
+    images = [o.image_ns for o in outputs if o.image is not None]
+    assert len(images) == 2 and images[1] - images[0] == 5 * STEP_NS  # no burst of images after a jump
+    assert images[0] < 0  # the clock went back 2 s past zero
+    with pytest.raises(ValueError):
+        r.jump_clock(float("nan"))

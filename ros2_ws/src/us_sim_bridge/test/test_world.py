@@ -8,6 +8,7 @@ from us_sim_bridge.contact_model import indentation_for_force, static_normal_for
 from us_sim_bridge.ft_sensor import tool_gravity_reading
 from us_common.robot_description import DEFAULT_PROBE
 from us_sim_bridge.scenario import OperationArea, Scenario, generate_scenarios
+from us_sim_bridge.phantom import rot_z
 from us_sim_bridge.world import SimConfig, SimWorld
 
 G = 9.81
@@ -203,3 +204,29 @@ def test_unreachable_or_invalid_scenario_leaves_the_world_as_it_was(scenario):
         assert w.scenario == scenario and w.time_s == t
         np.testing.assert_array_equal(w.joint_positions(), q)
         w.step(np.zeros(7))  # still usable
+
+
+def test_the_patient_moves_at_its_speed_and_stays_moved_across_resets(scenario):
+    with SimWorld() as w:
+        w.reset(scenario)
+        placed = w.phantom
+        seroma0 = placed.seroma_center_world.copy()
+        w.move_patient([0.01, 0.0], np.radians(5.0), speed_mps=0.01, angular_speed_radps=np.radians(10.0))
+        _run(w, 250)  # 0.5 s: half way along x, the whole turn
+        np.testing.assert_allclose(w.patient_offset, [0.005, 0.0, np.radians(5.0)], atol=1e-9)
+        _run(w, 300)
+        np.testing.assert_allclose(w.patient_offset, [0.01, 0.0, np.radians(5.0)], atol=1e-12)
+        np.testing.assert_allclose(w.phantom.base_center_world - placed.base_center_world, [0.01, 0.0, 0.0])
+        assert w.phantom.yaw_rad == pytest.approx(placed.yaw_rad + np.radians(5.0))
+        turned = rot_z(placed.yaw_rad + np.radians(5.0)) @ placed.seroma_center  # the seroma moved with the patient
+        np.testing.assert_allclose(w.phantom.seroma_center_world, placed.base_center_world + [0.01, 0, 0] + turned)
+        assert np.linalg.norm(w.phantom.seroma_center_world - seroma0) > 0.005
+        w.reset(scenario)
+        np.testing.assert_allclose(w.phantom.base_center_world - placed.base_center_world, [0.01, 0.0, 0.0])
+        w.move_patient([0.0, 0.0], 0.0)
+        _run(w, 1200)
+        np.testing.assert_allclose(w.phantom.base_center_world, placed.base_center_world, atol=1e-12)
+        with pytest.raises(ValueError):
+            w.move_patient([float("nan"), 0.0], 0.0)
+        with pytest.raises(ValueError):
+            w.move_patient([0.0, 0.0], 0.0, speed_mps=0.0)
