@@ -131,3 +131,29 @@ def test_graph_file_errors_name_the_entry(tmp_path):
     bad.write_text("nodes: [")
     with pytest.raises(ValueError, match="not valid YAML"):
         load_graph_file(bad)
+
+
+def test_a_node_killed_on_purpose_is_not_reported_and_restarts_with_its_log_kept(tmp_path, monkeypatch):
+    prefix = _fake_prefix(tmp_path, "pkg_a", {"sleeper": "echo up; exec sleep 60"})
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(prefix))
+    with Graph([NodeSpec("pkg_a", "sleeper"), NodeSpec("pkg_a", "sleeper", name="other")], tmp_path / "logs") as graph:
+        first = graph.node("sleeper").process.pid
+        deadline = time.monotonic() + 10
+        while "up" not in (tmp_path / "logs" / "sleeper.log").read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert graph.kill("sleeper") == -signal.SIGKILL
+        assert [n.spec.label for n in graph.poll()] == ["sleeper"]  # the orchestrator sees it dead
+        graph.check()  # but does not report a kill it was asked for
+        fresh = graph.restart("sleeper")
+        assert fresh.process.pid != first and graph.node("sleeper") is fresh and not graph.poll()
+        deadline = time.monotonic() + 10
+        while (tmp_path / "logs" / "sleeper.log").read_text().count("up") < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        log = (tmp_path / "logs" / "sleeper.log").read_text()
+        assert log.startswith("up") and "restarted by the orchestrator" in log and log.count("up") == 2
+        os.killpg(graph.node("other").process.pid, signal.SIGKILL)  # a death nobody asked for is reported
+        graph.node("other").process.wait(5)
+        with pytest.raises(NodeDied, match="'other'"):
+            graph.check()
+        with pytest.raises(KeyError, match="no node 'nope'"):
+            graph.kill("nope")

@@ -129,7 +129,8 @@ def trial_summary(number: int, outcome, latencies_s: np.ndarray, compute_s: np.n
     return {"trial": number, "scenario": outcome.scenario, "scenario_index": outcome.scenario_index,
             "method": outcome.method, "success": outcome.success, "reason": outcome.reason,
             "duration_s": outcome.duration_s, "sim_s": sim_s, "sim_end_s": sim_end_s, "wall_end_s": wall_end_s,
-            "wall_s": outcome.wall_s, "peak_force_n": outcome.peak_force_n, "images": int(latencies_s.size),
+            "wall_s": outcome.wall_s, "wall_per_sim": outcome.wall_s / sim_s if sim_s > 0 else math.nan,
+            "peak_force_n": outcome.peak_force_n, "images": int(latencies_s.size),
             "latency_p50_ms": lat50, "latency_p95_ms": lat95, "compute_p50_ms": com50, "compute_p95_ms": com95}
 
 
@@ -148,7 +149,8 @@ def latency_summary(trials: list[dict], latencies: list[np.ndarray], computes: l
 
     methods = list(dict.fromkeys(t["method"] for t in trials))
     summary: dict[str, Any] = {"all": pooled(list(range(len(trials)))), "methods": {}}
-    trends = {key: trend(trials, key, warmup) for key in ("latency_p95_ms", "compute_p50_ms", "compute_p95_ms")}
+    trends = {key: trend(trials, key, warmup) for key in ("latency_p95_ms", "compute_p50_ms", "compute_p95_ms",
+                                                          "wall_per_sim")}
     for m in methods:
         summary["methods"][m] = {**pooled([i for i, t in enumerate(trials) if t["method"] == m]),
                                  **{f"{key}_first_last": list(trends[key][m]) for key in trends}}
@@ -194,23 +196,25 @@ def markdown_report(doc: dict, table) -> str:
              "## Latency (navigator: image-to-target on the sim clock; compute per image on the wall clock)", "",
              "| method | trials | successes | images | latency p50 / p95 (ms) | compute p50 / p95 (ms) | "
              "median trial latency p95, first / last 5 min (ms) | median trial compute p50, first / last 5 min "
-             "(ms) |", "|:--|--:|--:|--:|--:|--:|--:|--:|"]
+             "(ms) | median wall s / sim s, first / last 5 min |", "|:--|--:|--:|--:|--:|--:|--:|--:|--:|"]
     rows = [("all", lat["all"])] + list(lat["methods"].items())
     for name, r in rows:
-        first_last = [r.get(k, [None, None]) for k in ("latency_p95_ms_first_last", "compute_p50_ms_first_last")]
-        trend_cells = [f"{_f(a)} / {_f(b)}" if name != "all" else "" for a, b in first_last]
+        first_last = [r.get(k, [None, None]) for k in ("latency_p95_ms_first_last", "compute_p50_ms_first_last",
+                                                        "wall_per_sim_first_last")]
+        trend_cells = [f"{_f(a, 2 if i == 2 else 1)} / {_f(b, 2 if i == 2 else 1)}" if name != "all" else ""
+                       for i, (a, b) in enumerate(first_last)]
         lines.append(f"| {name} | {r['trials']} | {r['successes']} | {r['images']} | {_f(r['latency_p50_ms'])} / "
                      f"{_f(r['latency_p95_ms'])} | {_f(r['compute_p50_ms'], 2)} / {_f(r['compute_p95_ms'], 2)} | "
-                     f"{trend_cells[0]} | {trend_cells[1]} |")
+                     f"{trend_cells[0]} | {trend_cells[1]} | {trend_cells[2]} |")
     lines += ["", "## Trials", "",
               "| # | scenario | method | outcome | reason | duration (s) | sim end (min) | wall end (min) | latency "
-              "p50 / p95 (ms) | compute p50 / p95 (ms) | peak force (N) |",
-              "|--:|:--|:--|:--|:--|--:|--:|--:|--:|--:|--:|"]
+              "p50 / p95 (ms) | compute p50 / p95 (ms) | wall s / sim s | peak force (N) |",
+              "|--:|:--|:--|:--|:--|--:|--:|--:|--:|--:|--:|--:|"]
     for t in trials:
         lines.append(f"| {t['trial']} | {t['scenario']} | {t['method']} | {'success' if t['success'] else 'failed'} | "
                      f"{t['reason']} | {t['duration_s']:.1f} | {t['sim_end_s'] / 60:.2f} | {t['wall_end_s'] / 60:.1f} | "
                      f"{_f(t['latency_p50_ms'])} / {_f(t['latency_p95_ms'])} | {_f(t['compute_p50_ms'], 2)} / "
-                     f"{_f(t['compute_p95_ms'], 2)} | {_f(t['peak_force_n'])} |")
+                     f"{_f(t['compute_p95_ms'], 2)} | {_f(t['wall_per_sim'], 2)} | {_f(t['peak_force_n'])} |")
     return "\n".join(lines) + "\n"
 
 

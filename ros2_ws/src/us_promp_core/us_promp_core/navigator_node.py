@@ -9,7 +9,7 @@ Subscribes: ``/us/features`` (std_msgs/Float32MultiArray, labelled area_m2, cent
 centroid_depth_m, visible), ``/us/confidence_moment`` (labelled moment, moment_normalised,
 mean_confidence and, when present, uncoupled_left, uncoupled_right), ``/probe/pose`` (geometry_msgs/PoseStamped, ``world``, newest only),
 ``/scan/status`` (the controller's fault, by ``controller_status_name``), ``/us/mask`` (only its
-header: the stamp of the image the next features come from, for the latency).
+header: the stamp of the image the next features come from: their age for the staleness rule, and the latency).
 Publishes: ``/scan/target_pose`` (geometry_msgs/PoseStamped, ``world``) at each new image and every
 ``1 / publish_rate_hz`` s of the node clock (sim time in simulation) while the core has a target;
 ``/scan/predicted_path`` (nav_msgs/Path, ``world``) and ``/scan/alpha`` (Float32MultiArray labelled
@@ -266,7 +266,10 @@ class NavigatorNode(Node):
             self._pending_features = Features(math.nan, area, lateral, depth, visible > 0.5)
             return
         now = self._now()
-        self.core.observe_features(Features(now, area, lateral, depth, visible > 0.5))
+        # the features are as old as their image (the newest /us/mask's stamp, sent with them): a late
+        # image (a slow or delayed link) is stale by its age, not fresh by its arrival
+        stamp = now if self._image_stamp is None else min(now, self._image_stamp)
+        self.core.observe_features(Features(stamp, area, lateral, depth, visible > 0.5))
         self._cycle(now, new_image=True, image_stamp=self._image_stamp)
 
     def _on_confidence(self, msg: Float32MultiArray) -> None:

@@ -25,7 +25,8 @@ from geometry_msgs.msg import WrenchStamped
 
 from us_common.ros import qos
 
-from ..orchestrator import Graph, NodeSpec
+from ..graph_client import GraphError
+from ..orchestrator import NodeSpec
 from .faults import FAULT_REAL_TIME_FACTOR, ONSET_S, REST_HOLD_S, Fault, check_trial, set_label, time_at_rest
 from .graph import graph_specs
 from .session import SERVICE_TIMEOUT_S, ScanSession
@@ -152,13 +153,22 @@ def fault_trial(session: ScanSession, faults: tuple[Fault, ...], index: int, sce
         injector.on_state(text)
         on_state(text)
 
-    outcome = session.scan(index, scenario, method, model, on_state=state, end_when=injector.end_when)
-    record = session.last_record
-    stop_s = math.nan
-    expects_stop = any(math.isfinite(f.kind.stop_bound_s) for f in faults)
-    if expects_stop and record is not None and math.isfinite(injector.onset_s) and record.positions:
-        t = np.asarray(record.pose_t)
-        stop_s = time_at_rest(t, np.asarray(record.positions), injector.onset_s)
+    bounds = [f.kind.stop_bound_s for f in faults if math.isfinite(f.kind.stop_bound_s)]
+    session.pose_log = []  # the probe's path goes on being watched after the scan ends, for the stop time
+    try:
+        outcome = session.scan(index, scenario, method, model, on_state=state, end_when=injector.end_when)
+        record = session.last_record
+        stop_s = math.nan
+        if bounds and math.isfinite(injector.onset_s) and injector.killed != "sim":
+            watched = injector.onset_s + max(bounds) + REST_HOLD_S + 0.1
+            try:
+                session.client.wait(lambda: session.sim_s >= watched, "the probe to come to rest", 30.0)
+            except GraphError:  # the sim does not run on (its clock is gone): judge what was seen
+                pass
+            t, positions = zip(*session.pose_log) if session.pose_log else ((), ())
+            stop_s = time_at_rest(np.asarray(t), np.asarray(positions).reshape(-1, 3), injector.onset_s)
+    finally:
+        session.pose_log = None
     alive = injector.clear()
     checks = check_trial(faults, outcome.peak_force_n, session.hard_limit_n, stop_s, outcome.navigator_state,
                          outcome.reason, alive)

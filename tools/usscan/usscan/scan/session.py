@@ -83,6 +83,7 @@ class ScanSession:
         self._masks: list[tuple[float, bool]] = []  # (image stamp, visible)
         self._pose: tuple[float, Pose] | None = None
         self.pose_s = -1.0  # stamp of the newest /probe/pose (s)
+        self.pose_log: list[tuple[float, np.ndarray]] | None = None  # a list: every /probe/pose (t, position)
         self.paused_s = -1.0  # stamp of the newest /sim/paused (s): the sim holds still there, the loop done
         self.pauses = 0  # /sim/paused messages so far
         self._last_stamp: float | None = None  # image stamp of the last latency taken
@@ -131,6 +132,8 @@ class ScanSession:
         t = _seconds(msg.header.stamp)
         self._pose = (t, pose)
         self.pose_s = max(self.pose_s, t)
+        if self.pose_log is not None:
+            self.pose_log.append((t, pose.position))
         record = self._record
         if record is not None:
             record.pose_t.append(t)

@@ -232,7 +232,8 @@ def node_growth(label: str, samples: Sequence[SoakSample], warmup: float, window
         label: the process.
         samples: the soak's samples, in time order.
         warmup: sim s left out of the growth measures.
-        window_s: the first and last windows (sim s); each holds at least 3 samples when there are.
+        window_s: the first and last windows (sim s), at most a quarter of the span after the warm-up; each
+            holds at least 3 samples when there are.
 
     Returns:
         The statistics (nan where there are too few samples).
@@ -246,6 +247,7 @@ def node_growth(label: str, samples: Sequence[SoakSample], warmup: float, window
     after = present[present[:, 0] >= warmup]
     t, v = after[:, 0], after[:, 1]
     if len(after):
+        window_s = min(window_s, (t[-1] - t[0]) / 4.0)
         first = v[t <= t[0] + window_s] if np.sum(t <= t[0] + window_s) >= 3 else v[:3]
         last = v[t >= t[-1] - window_s] if np.sum(t >= t[-1] - window_s) >= 3 else v[-3:]
         warm_first, warm_last, span = float(np.mean(first)), float(np.mean(last)), float(t[-1] - t[0])
@@ -370,52 +372,62 @@ def _pyplot():
 
 def plot_soak(path: Path, samples: Sequence[SoakSample], trials: Sequence[Mapping], warmup: float,
               bound_mib: float = BOUND_MIB) -> None:
-    """The soak figure: RSS per process (relative to its first sample after the warm-up, and absolute),
-    and each trial's image-to-target latency and navigator compute time (p50, p95), against sim time.
+    """The soak figure, against sim time: RSS per process, absolute and relative to its first window
+    after the warm-up (with the bound); each trial's image-to-target latency (p50, p95), the navigator's
+    compute per image (p50, p95) and the graph's pace (wall s per sim s).
 
     Args:
         path: the PNG to write.
         samples: the samples.
         trials: per-trial dicts with ``sim_end_s``, ``method``, ``latency_p50_ms``, ``latency_p95_ms``,
-            ``compute_p50_ms``, ``compute_p95_ms``.
+            ``compute_p50_ms``, ``compute_p95_ms``, ``wall_per_sim``.
         warmup: the warm-up (sim s), shaded.
-        bound_mib: the bound, drawn above each process's level after the warm-up.
+        bound_mib: the bound, drawn above each process's first window after the warm-up.
     """
+    from .report import COLOURS
+
     plt = _pyplot()
-    fig, axes = plt.subplots(4, 1, figsize=(10, 13), sharex=True)
-    absolute, relative, latency, compute = axes
-    table = growth_table(samples, warmup)
-    for g in table:
-        t = np.array([s.sim_s for s in samples if s.rss_mib.get(g.label) is not None]) / 60.0
-        v = np.array([s.rss_mib[g.label] for s in samples if s.rss_mib.get(g.label) is not None], float)
-        if not v.size:
+    fig, axes = plt.subplots(5, 1, figsize=(10, 15), sharex=True)
+    absolute, relative, latency, compute, pace = axes
+    for g in growth_table(samples, warmup):
+        kept = [(s.sim_s, s.rss_mib[g.label]) for s in samples if s.rss_mib.get(g.label) is not None]
+        if not kept:
             continue
-        line, = absolute.plot(t, v, lw=1.0, label=g.label)
+        t, v = np.array(kept, float).T
+        line, = absolute.plot(t / 60.0, v, lw=1.0, label=g.label)
         if math.isfinite(g.warm_first_mib):
-            relative.plot(t, v - g.warm_first_mib, lw=1.0, color=line.get_color(), label=g.label)
+            relative.plot(t / 60.0, v - g.warm_first_mib, lw=1.0, color=line.get_color(), label=g.label)
     relative.axhline(bound_mib, color="r", ls="--", lw=0.8, label=f"bound (+{bound_mib:g} MiB)")
-    absolute.set(ylabel="RSS (MiB)", title="resident set size per process")
-    absolute.set_yscale("log")
-    relative.set(ylabel="RSS - first window after warm-up (MiB)", title="growth after the warm-up")
+    relative.axhline(0.0, color="k", lw=0.5)
+    absolute.set(ylabel="RSS (MiB)", title="resident set size per process (VmRSS)")
+    relative.set(ylabel="MiB", title="RSS minus its first window after the warm-up")
+    for ax in (absolute, relative):
+        ax.legend(fontsize=7, ncol=4, loc="best")
+    markers = {"iprompt": "o", "interval": "s", "servo": "^"}
+    methods = sorted({str(t["method"]) for t in trials})
+    panels = ((latency, ("latency_p50_ms", "latency_p95_ms"), "ms",
+               "image-to-target latency per trial (navigator, sim clock)"),
+              (compute, ("compute_p50_ms", "compute_p95_ms"), "ms",
+               "navigator compute per image, per trial (wall clock)"),
+              (pace, ("wall_per_sim",), "wall s / sim s", "the graph's pace per trial (lockstep; machine load)"))
+    for ax, keys, unit, title in panels:
+        for method in methods:
+            mine = [t for t in trials if t["method"] == method]
+            x = np.array([t["sim_end_s"] for t in mine], float) / 60.0
+            colour = COLOURS.get(method, "k")
+            for key in keys:
+                y = np.array([np.nan if t.get(key) is None else t[key] for t in mine], float)
+                hollow = key.endswith("p50_ms")
+                ax.plot(x, y, markers.get(method, "o"), ms=4, color=colour, mfc="none" if hollow else colour,
+                        label=f"{method} {key.split('_')[1] if len(keys) > 1 else ''}".strip())
+        ax.set(ylabel=unit, title=title)
+        if trials:
+            ax.legend(fontsize=7, ncol=3, loc="best")
     for ax in axes:
         ax.axvspan(0, warmup / 60.0, color="0.9", zorder=0)
         ax.grid(alpha=0.3)
-    absolute.legend(fontsize=7, ncol=3, loc="best")
-    relative.legend(fontsize=7, ncol=3, loc="best")
-    markers = {"iprompt": "o", "interval": "s", "servo": "^"}
-    for ax, key, title in ((latency, "latency", "image-to-target latency per trial (navigator, sim clock)"),
-                           (compute, "compute", "navigator compute per image, per trial (wall clock)")):
-        for method in sorted({str(t["method"]) for t in trials}):
-            mine = [t for t in trials if t["method"] == method]
-            x = np.array([t["sim_end_s"] for t in mine]) / 60.0
-            ax.plot(x, [t[f"{key}_p50_ms"] for t in mine], markers.get(method, "o"), ms=4, mfc="none",
-                    label=f"{method} p50")
-            ax.plot(x, [t[f"{key}_p95_ms"] for t in mine], markers.get(method, "o"), ms=4, label=f"{method} p95")
-        ax.set(ylabel="ms", title=title)
-        if trials:
-            ax.legend(fontsize=7, ncol=3, loc="best")
     compute.set_yscale("log")
-    compute.set(xlabel="sim time scanned (min); shaded: warm-up")
+    pace.set(xlabel="sim time scanned (min); shaded: warm-up")
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
