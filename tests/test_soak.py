@@ -121,11 +121,13 @@ def test_the_soak_clock_counts_trials_across_placements():
     clock = SoakClock(1000.0, start_raw_s=37.2)  # the start-up ran 37 s on the first placement
     assert clock.now(40.0) == 0.0  # before the first reset: nothing scanned
     assert clock.now(1000.0 + 12.5) == pytest.approx(12.5)  # the first trial's placement
-    assert clock.trial_done(20.0, 1000.0 + 20.2) == 20.0
-    assert clock.now(1000.0 + 20.4) == 20.0  # still on the finished placement, between trials
-    assert clock.now(2000.0 + 3.0) == pytest.approx(23.0)  # the next placement
-    assert clock.now(2000.0 + 1.0) == pytest.approx(23.0)  # never goes back
-    assert clock.trial_done(10.0, 2000.0 + 10.0) == 30.0
+    assert clock.trial_done(1000.0 + 20.25) == pytest.approx(20.25)
+    assert clock.done_s == pytest.approx(20.25)
+    assert clock.now(1000.0 + 20.5) == pytest.approx(20.25)  # still on the finished placement, between trials
+    assert clock.now(2000.0 + 3.0) == pytest.approx(23.25)  # the next placement
+    assert clock.trial_done(2000.0 + 10.0) == pytest.approx(10.0) and clock.done_s == pytest.approx(30.25)
+    with pytest.raises(ValueError, match="still on the placement"):
+        clock.trial_done(2000.0 + 11.0)  # no reset since the last trial
     with pytest.raises(ValueError):
         SoakClock(0.0, 0.0)
 

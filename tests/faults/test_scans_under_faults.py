@@ -7,7 +7,8 @@ what it killed. Every trial must hold the rules of `usscan.scan.faults` (the tru
 hard limit except for the hand's push itself; the probe at rest within the documented time where an input
 was taken away or the arm pushed; an outcome with its reason; no node left dead), and the faults whose
 outcome is fixed must end in it: a dead perception node fails the scan as stale, a dead controller as a
-fault, a push latches the force fault; a dead navigator or sim is reported by the orchestrator.
+fault, a push latches the force fault and the arm retracts 20 mm along the probe's -z; a dead navigator
+or sim is reported by the orchestrator.
 """
 from __future__ import annotations
 
@@ -60,6 +61,8 @@ def test_a_scan_under_the_fault_fails_safe_and_says_why(session, label):
     expected = EXPECTED[label]
     if expected is not None:
         assert trial["reason"] in expected, trial
-    if label.startswith("push"):
-        assert trial["force_limit_hit"] and session.controller.get("fault") in ("force_limit", "none")
+    if label.startswith("push"):  # the force fault latched; the arm retracted 20 mm out of the tissue (docs/admittance.md)
+        assert trial["force_limit_hit"] and trial["retract_mm"] >= 18.0, trial
+    elif expected is not None:  # a lost input stops the arm where it is: no retraction
+        assert trial["retract_mm"] < 5.0, trial
     assert not session.graph.poll()  # every node runs again

@@ -4,7 +4,8 @@ The endurance run (issue 13): ONE start of the scan graph, then back-to-back tri
 ``usscan scan`` runs it, `usscan.scan.session`) cycling through the placements of the scenario file
 (and, with ``mixed``, through the methods the models allow: the servo, plus the iProMP and the
 interval iProMP when ``--models`` holds their files) until M minutes of sim time have been
-scanned (each trial counts its settling and its scan). A background thread samples the RSS of
+scanned (each trial counts the sim time of its placement: the settling, the scan and the moments
+until the session had its outcome; `usscan.scan.soak.SoakClock`). A background thread samples the RSS of
 every node and of this process every ``--sample-s`` wall seconds; each trial's image-to-target
 latency and the navigator's compute time per image are kept. The bound and the verdict are
 `usscan.scan.soak`'s. Writes, in DIR:
@@ -21,7 +22,6 @@ files are written in every case but bad input.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -118,7 +118,7 @@ def trial_summary(number: int, outcome, latencies_s: np.ndarray, compute_s: np.n
         outcome: its `usscan.scan.outcome.ScanOutcome`.
         latencies_s: the navigator's image-to-target latencies (s).
         compute_s: the navigator's compute per image (s).
-        sim_s: the trial's sim time (settling + scan, s).
+        sim_s: the trial's sim time (its placement's since the reset, s).
         sim_end_s: the soak's sim time at its end (s).
         wall_end_s: wall s since the soak began, at its end.
     """
@@ -274,7 +274,6 @@ def scan_until(soak: _Soak, session, clock, scenarios: list, methods: dict[str, 
         target_s: sim s to scan.
         progress: the progress display.
     """
-    from .scan.session import SETTLE_S
     from .scan_cmd import outcome_line
 
     names = list(methods)
@@ -284,8 +283,8 @@ def scan_until(soak: _Soak, session, clock, scenarios: list, methods: dict[str, 
         scenario = scenarios[index]
         outcome = session.scan(index, scenario.name, method, methods[method],
                                lambda state, s=scenario.name, m=method: progress.state(f"{s} {m}: {state}"))
-        trial_s = SETTLE_S + max(0.0, outcome.duration_s)
-        sim_end = clock.trial_done(trial_s, session.sim_s)
+        trial_s = clock.trial_done(session.sim_s)
+        sim_end = clock.done_s
         soak.add(outcome, session.last_record, trial_s, sim_end)
         successes = sum(t["success"] for t in soak.trials)
         progress.done(trial_s / 60.0, f"{len(soak.trials)} trials, {successes} ok",

@@ -66,6 +66,7 @@ class FaultInjector:
         self.label = set_label(faults)
         self.onset_s = math.nan  # sim time of the injection
         self.onset_wall = math.nan
+        self.onset_pose = None  # the probe's pose (world) at the injection
         self.killed = ""  # the node the set kills ('' none)
         self.restarted = False
         self._hand = session.client.publisher(WrenchStamped, "/sim/hand_wrench", qos.RELIABLE)
@@ -78,6 +79,7 @@ class FaultInjector:
             return
         if self.session.sim_s >= record.start_s + ONSET_S:
             self.onset_s, self.onset_wall = self.session.sim_s, time.monotonic()
+            self.onset_pose = self.session._pose[1] if self.session._pose is not None else None
             for fault in self.faults:
                 self._inject(fault)
 
@@ -154,6 +156,7 @@ def fault_trial(session: ScanSession, faults: tuple[Fault, ...], index: int, sce
         on_state(text)
 
     bounds = [f.kind.stop_bound_s for f in faults if math.isfinite(f.kind.stop_bound_s)]
+    retract_mm = math.nan
     session.pose_log = []  # the probe's path goes on being watched after the scan ends, for the stop time
     try:
         outcome = session.scan(index, scenario, method, model, on_state=state, end_when=injector.end_when)
@@ -166,7 +169,12 @@ def fault_trial(session: ScanSession, faults: tuple[Fault, ...], index: int, sce
             except GraphError:  # the sim does not run on (its clock is gone): judge what was seen
                 pass
             t, positions = zip(*session.pose_log) if session.pose_log else ((), ())
-            stop_s = time_at_rest(np.asarray(t), np.asarray(positions).reshape(-1, 3), injector.onset_s)
+            t, positions = np.asarray(t), np.asarray(positions).reshape(-1, 3)
+            stop_s = time_at_rest(t, positions, injector.onset_s)
+            onset = injector.onset_pose
+            after = positions[t >= injector.onset_s]
+            if onset is not None and len(after):  # out of the tissue: along -z (the beam) of the probe at the onset
+                retract_mm = float(np.max(-(after - onset.position) @ onset.rotation[:, 2])) * 1e3
     finally:
         session.pose_log = None
     alive = injector.clear()
@@ -174,6 +182,7 @@ def fault_trial(session: ScanSession, faults: tuple[Fault, ...], index: int, sce
                          outcome.reason, alive)
     trial = outcome.summary() | {
         "fault": injector.label, "onset_s": (injector.onset_s - record.start_s) if record else math.nan,
-        "injected": math.isfinite(injector.onset_s), "stop_s": stop_s, "checks_ok": checks.ok,
+        "injected": math.isfinite(injector.onset_s), "stop_s": stop_s, "retract_mm": retract_mm,
+        "checks_ok": checks.ok,
         "broken_rules": checks.failures(), "observe_s": OBSERVE_S, "rest_hold_s": REST_HOLD_S}
     return trial, outcome.series

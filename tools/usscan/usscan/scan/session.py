@@ -48,6 +48,7 @@ STARTUP_TIMEOUT_S = 180.0  # torch and the U-Net load, the confidence kernel bui
 SETTLE_S = 1.5  # sim time between the reset and the start (the force ramps from 2 N to F_d in 0.6 s)
 STOP_MARGIN_S = 2.0  # sim seconds past the navigator's own 60 s timeout before the session stops the scan
 FINAL_STATES = ("centred", "failed")
+CLOCK_BACK_S = 0.5  # a /probe/pose this much older than the newest: the sim's clock went back
 CONTROLLER = "admittance"
 
 
@@ -131,7 +132,8 @@ class ScanSession:
         pose = Pose.from_quaternion((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
         t = _seconds(msg.header.stamp)
         self._pose = (t, pose)
-        self.pose_s = max(self.pose_s, t)
+        # the newest sample's time, monotone, unless the sim's clock went back (a restarted sim, a clock step)
+        self.pose_s = t if t < self.pose_s - CLOCK_BACK_S else max(self.pose_s, t)
         if self.pose_log is not None:
             self.pose_log.append((t, pose.position))
         record = self._record

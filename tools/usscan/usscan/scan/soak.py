@@ -87,10 +87,12 @@ class SoakSample:
 
 class SoakClock:
     """The sim time scanned so far (s), from the sim clock, which starts each placement at the next
-    whole multiple of ``grid_s`` (`usscan.scan.graph.RESET_CLOCK_GRID_S`) and is read from any thread.
+    whole multiple of ``grid_s`` (`usscan.scan.graph.RESET_CLOCK_GRID_S`); read from any thread.
 
-    Between trials (the sim clock still on the finished placement) it stays at the trials done; in a
-    trial it adds the sim time since that placement's start. It never goes back.
+    A trial counts the sim time its placement ran (from the reset: the settling, the scan and the
+    moments until the session had its outcome). Between trials (the sim clock still on the
+    finished placement) the clock stays at the trials done; during one it adds the sim time since
+    that placement's reset.
 
     Args:
         grid_s: the sim clock's grid at resets (s); every placement lasts less than that.
@@ -102,29 +104,35 @@ class SoakClock:
             raise ValueError("grid_s must be > 0")
         self.grid_s = grid_s
         self.done_s = 0.0  # the sim time of the trials done (s)
-        self._base = math.floor(start_raw_s / grid_s)  # the grid cell of the last finished placement
-        self._last = 0.0
+        self._cell = math.floor(start_raw_s / grid_s)  # the grid cell of the last finished placement
         self._lock = threading.Lock()
+
+    def _split(self, raw_s: float) -> tuple[int, float]:
+        cell, elapsed = divmod(raw_s, self.grid_s)
+        return math.floor(cell), elapsed
 
     def now(self, raw_s: float) -> float:
         """The soak's sim time (s) at the sim clock reading ``raw_s`` (s)."""
         with self._lock:
-            cell, elapsed = divmod(raw_s, self.grid_s)
-            value = self.done_s + (elapsed if math.floor(cell) != self._base else 0.0)
-            self._last = max(self._last, value)
-            return self._last
+            cell, elapsed = self._split(raw_s)
+            return self.done_s + (elapsed if cell != self._cell else 0.0)
 
-    def trial_done(self, trial_sim_s: float, raw_s: float) -> float:
-        """Count a finished trial of ``trial_sim_s`` sim s; ``raw_s`` is the sim clock at its end.
+    def trial_done(self, raw_s: float) -> float:
+        """Count the trial whose placement the sim clock reads ``raw_s`` (s) at its end.
 
         Returns:
-            The soak's sim time after it (s).
+            The trial's sim time (s): that placement's, since its reset.
+
+        Raises:
+            ValueError: the sim clock is still on the placement of the trial before (no reset).
         """
         with self._lock:
-            self.done_s += trial_sim_s
-            self._base = math.floor(raw_s / self.grid_s)
-            self._last = max(self._last, self.done_s)
-            return self.done_s
+            cell, elapsed = self._split(raw_s)
+            if cell == self._cell:
+                raise ValueError(f"sim clock {raw_s:.3f} s: still on the placement of the trial before")
+            self._cell = cell
+            self.done_s += elapsed
+            return elapsed
 
 
 class Sampler:
