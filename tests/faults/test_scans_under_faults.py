@@ -28,9 +28,11 @@ PLACEMENT, NAME = 0, "s001"  # of generate_scenarios(4, seed=7000): the servo ce
 # fault set -> the reasons its scan may end with (None: any reported outcome, success included)
 EXPECTED: dict[str, tuple[str, ...] | None] = {
     "kill-segmentation": ("stale",), "kill-confidence": ("stale",), "nan-features": ("stale",),
-    "restart-segmentation": ("stale", "none"), "restart-confidence": ("stale", "none"),
+    "restart-segmentation": None, "restart-confidence": None,  # it may recover (or fail stale if it comes late)
     "kill-navigator": ("node_died:navigator",), "restart-navigator": ("node_restarted:navigator",),
-    "kill-admittance": ("fault",), "restart-admittance": ("fault",),
+    # the silent controller fails the scan 1 s after its last status; had the seroma been out of sight
+    # since 1 s before, the lost rule says so first (the graph runs free: either may come first)
+    "kill-admittance": ("fault", "lost"), "restart-admittance": ("fault", "lost"),
     "kill-sim": ("node_died:sim",), "restart-sim": ("node_restarted:sim",),
     "push:30": ("fault",),
     "drop:0.5": None, "drop:0.9": None, "delay:0.5": None, "garbage-mask": None, "ft-noise:1": None,

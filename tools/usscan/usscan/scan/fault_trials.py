@@ -74,12 +74,12 @@ class FaultInjector:
     # ------------------------------------------------------------------ during the scan
     def on_state(self, _text: str) -> None:
         """`ScanSession.scan`'s ``on_state``: inject once the scan has run ``ONSET_S``."""
-        record = self.session._record
+        record = self.session.record
         if not math.isnan(self.onset_s) or record is None or not math.isfinite(record.start_s):
             return
         if self.session.sim_s >= record.start_s + ONSET_S:
             self.onset_s, self.onset_wall = self.session.sim_s, time.monotonic()
-            self.onset_pose = self.session._pose[1] if self.session._pose is not None else None
+            self.onset_pose = self.session.probe_pose
             for fault in self.faults:
                 self._inject(fault)
 
@@ -92,7 +92,7 @@ class FaultInjector:
                 self.graph.restart(SPEC_LABELS[fault.node])
                 self.restarted = True
         elif name == "push":
-            pose = self.session._pose[1]
+            pose = self.session.probe_pose
             msg = WrenchStamped()
             msg.header.frame_id = "world"
             fx, fy, fz = (float(x) for x in v * pose.rotation[:, 2])  # along the beam, into the tissue
@@ -119,8 +119,10 @@ class FaultInjector:
         elif self.session.sim_s < self.onset_s + OBSERVE_S:
             return ""
         label = SPEC_LABELS[self.killed]
-        if self.restarted:
-            return f"node_restarted:{self.killed}" if self.graph.node(label).process.poll() is None else ""
+        if self.restarted:  # back, with no scan (a new navigator says idle)
+            back = self.graph.node(label).process.poll() is None and (
+                self.killed != "navigator" or self.session.navigator.get("state") == "idle")
+            return f"node_restarted:{self.killed}" if back else ""
         return f"node_died:{self.killed}" if self.graph.node(label).process.poll() is not None else ""
 
     # ------------------------------------------------------------------ after the scan

@@ -106,6 +106,16 @@ class ScanSession:
         """The sim time (s) of the newest /probe/pose (the state samples' clock; /clock is not watched)."""
         return max(0.0, self.pose_s)
 
+    @property
+    def probe_pose(self) -> Pose | None:
+        """The newest /probe/pose (world), None before the first."""
+        return None if self._pose is None else self._pose[1]
+
+    @property
+    def record(self) -> ScanRecord | None:
+        """The running scan's record (None between scans)."""
+        return self._record
+
     def _on_status(self, msg: DiagnosticStatus) -> None:
         values = {kv.key: kv.value for kv in msg.values}
         if msg.name == CONTROLLER:
