@@ -93,12 +93,15 @@ def test_stop_fails_the_scan_and_reset_goes_idle():
     assert machine.step(0.3).state is ScanState.IDLE
 
 
-def test_stale_perception_holds_the_target():
+def test_stale_perception_stops_the_target_at_the_probe():
     machine, pose = started()
     moving = feed(machine, 0.1, pose).target.position
-    held = [feed(machine, 0.5 + 0.1 * k, pose, stamp=0.1).target.position for k in range(5)]  # features 0.4 s old
+    assert np.linalg.norm(moving - pose.position) > 1e-4  # the target leads the probe
+    there = Pose(pose.position + [0.001, 0.0, 0.0], pose.rotation)  # where the probe is when perception goes stale
+    held = [feed(machine, 0.5 + 0.1 * k, there if k == 0 else pose, stamp=0.1).target.position
+            for k in range(5)]  # features 0.4 s old
     for position in held:
-        np.testing.assert_array_equal(position, moving)
+        np.testing.assert_array_equal(position, there.position)
     assert "holding" in feed(machine, 1.0, pose, stamp=0.1).detail
 
 

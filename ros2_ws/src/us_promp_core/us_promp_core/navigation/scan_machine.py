@@ -6,7 +6,8 @@ A method (`PrompNavigator`, `VisualServo`) only says, for each good image, where
 go (`ScanMachine._plan`); the machine around it applies the rules that hold for all of them:
 
 - *image quality first* (`quality`): while perception is stale (an input older than 0.2 s) the
-  target stays where it was (the probe does not move on), and perception stale for
+  target stops at the probe (the pose it had when perception went stale: it does not move on, nor
+  catch up with a target ahead of it), and perception stale for
   ``stale_timeout_s`` on end fails the scan (stale: a dead perception node); while the image is poor (low confidence:
   partial contact, a gel gap) the probe holds where the poor stretch began and tilts about its
   elevation axis (y) so that the side that lost contact presses in (the uncoupled edge of the
@@ -331,7 +332,9 @@ class ScanMachine(abc.ABC):
         quality = self.gate.assess(now, (f and f.stamp_s, c and c.stamp_s, p and p.stamp_s),
                                    c.mean_confidence if c else float("nan"), c.moment_normalised if c else float("nan"))
         if quality.verdict is Verdict.STALE:
-            self._stale_since = now if self._stale_since is None else self._stale_since
+            if self._stale_since is None:  # the probe stops where it is (not at the target ahead of it)
+                self._stale_since = now
+                self._target = self._probe.pose if self._probe is not None else self._target
             if now - self._stale_since > self.machine_config.stale_timeout_s:
                 self._finish(ScanState.FAILED, FailReason.STALE,
                              f"perception stale for {self.machine_config.stale_timeout_s:g} s ({quality.detail})")
@@ -371,7 +374,7 @@ class ScanMachine(abc.ABC):
         return True
 
     def _hold(self, stage: str, quality: Quality) -> None:
-        """Stale perception: the target stays where it was."""
+        """Stale perception: the target stays where the probe was when it went stale."""
         self.detail = f"{stage}: {quality.detail}"
         self._diagnostics["quality_stale"] = 1.0
 
