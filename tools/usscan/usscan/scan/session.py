@@ -77,6 +77,7 @@ class ScanSession:
         self.navigator_at = 0.0  # sim time of the last navigator status
         self.controller: dict[str, str] = {}
         self.features_seen = 0
+        self.moments_seen = 0  # /us/confidence_moment messages so far
         self.method_loaded: tuple[str, str] | None = None
         self._record: ScanRecord | None = None
         self.last_record: ScanRecord | None = None  # the record of the last trial (its raw series)
@@ -96,6 +97,7 @@ class ScanSession:
         c.watch(WrenchStamped, wrench_topic, qos.SENSOR, self._on_wrench)
         c.watch(Float32MultiArray, "/us/features", qos.RELIABLE, self._on_features)
         c.watch(Float32MultiArray, "/scan/alpha", qos.RELIABLE, self._on_alpha)
+        c.watch(Float32MultiArray, "/us/confidence_moment", qos.RELIABLE, self._on_moment)
         c.watch(PointStamped, "/sim/ground_truth/seroma", qos.RELIABLE, self._on_seroma)
         c.watch(Image, "/sim/ground_truth/mask", qos.RELIABLE, self._on_mask)
         c.watch(Header, "/sim/paused", qos.RELIABLE, self._on_paused)
@@ -167,6 +169,9 @@ class ScanSession:
             record.features_t.append(self.sim_s)
             record.features.append(np.array(msg.data, float))
 
+    def _on_moment(self, _msg: Float32MultiArray) -> None:
+        self.moments_seen += 1
+
     def _on_alpha(self, msg: Float32MultiArray) -> None:
         record = self._record
         if record is not None and len(msg.data):
@@ -186,11 +191,12 @@ class ScanSession:
 
     # ------------------------------------------------------------------ waits
     def wait_ready(self, timeout_s: float = STARTUP_TIMEOUT_S) -> None:
-        """Wait until the sim steps, perception and both statuses publish and the services are up;
+        """Wait until the sim steps, both perception nodes and both statuses publish and the services are up;
         then read the controller's set force and limit."""
         c = self.client
         c.wait(lambda: self.sim_s > 0, "/probe/pose from the sim", timeout_s)
         c.wait(lambda: self.features_seen > 0, "/us/features from the segmentation node", timeout_s)
+        c.wait(lambda: self.moments_seen > 0, "/us/confidence_moment from the confidence node", timeout_s)
         c.wait(lambda: bool(self.controller), "/scan/status from the admittance controller", timeout_s)
         c.wait(lambda: bool(self.navigator), "/scan/status from the navigator", timeout_s)
         for service in ("/sim/reset", "/admittance/reset", "/scan/start", "/scan/stop", f"/{NAVIGATOR}/reset"):
@@ -203,7 +209,7 @@ class ScanSession:
         Args:
             sim: the sim was restarted too: its clock starts again, so forget its time as well.
         """
-        self.features_seen = 0
+        self.features_seen = self.moments_seen = 0
         self.controller, self.navigator = {}, {}
         self.method_loaded = None
         if sim:
