@@ -3,7 +3,7 @@
 The services and topics it uses are the nodes' own: ``/navigator/reset``, ``/navigator/set_parameters``
 (method, model_path), ``/scan/start``, ``/scan/stop``; ``/admittance/set_mode/hold``,
 ``/admittance/reset``; ``/sim/set_parameters`` (scenario_index) + ``/sim/reset``. It watches
-``/scan/status`` (navigator and controller), ``/probe/pose``, ``/ft/wrench``, ``/us/features``,
+``/scan/status`` (navigator and controller), ``/probe/pose``, ``/ft/wrench``, ``/us/features``, ``/us/confidence_moment``,
 ``/scan/alpha`` and the ground truth ``/sim/ground_truth/seroma`` + ``/sim/ground_truth/mask``.
 
 The graph runs in the sim's lockstep (`graph`), and every step of a trial that could race the
