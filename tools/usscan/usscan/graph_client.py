@@ -20,6 +20,7 @@ from std_srvs.srv import Trigger
 
 T = TypeVar("T")
 POLL_S = 0.02
+RESEND_S = 5.0  # a repeatable request (parameters, a mode) unanswered this long is sent again (`GraphClient.call`)
 
 
 class GraphError(RuntimeError):
@@ -95,7 +96,7 @@ class GraphClient:
             self._clients[key] = self.node.create_client(srv_type, name)
         return self._clients[key]
 
-    def call(self, srv_type: type, name: str, request: Any, timeout_s: float) -> Any:
+    def call(self, srv_type: type, name: str, request: Any, timeout_s: float, resend_s: float | None = None) -> Any:
         """Call a service (waiting for it to appear first).
 
         Args:
@@ -103,6 +104,10 @@ class GraphClient:
             name: the service name.
             request: the request.
             timeout_s: the deadline of each wait, for the service then for the answer (s of wall time).
+            resend_s: for a request that may be repeated (reading or setting parameters, a mode): send it
+                again after this long without an answer; the first answer counts. A node that was just
+                restarted can look ready while only its dead predecessor is known, and lose the first
+                request.
 
         Returns:
             The response.
@@ -112,21 +117,31 @@ class GraphClient:
         """
         client = self.client(srv_type, name)
         self.wait(client.service_is_ready, f"the service {name}", timeout_s)
-        future = client.call_async(request)
-        self.wait(future.done, f"the answer of {name}", timeout_s)
-        return future.result()
+        deadline = time.monotonic() + timeout_s
+        futures = [client.call_async(request)]
+        while True:
+            step_s = max(0.0, min(resend_s or timeout_s, deadline - time.monotonic()))
+            try:
+                answered = self.wait(lambda: next((f for f in futures if f.done()), None), f"the answer of {name}",
+                                     step_s)
+                return answered.result()
+            except GraphError:
+                if resend_s is None or time.monotonic() >= deadline:
+                    raise GraphError(f"gave up after {timeout_s:g} s waiting for the answer of {name}") from None
+                futures.append(client.call_async(request))
 
-    def trigger(self, name: str, timeout_s: float) -> tuple[bool, str]:
+    def trigger(self, name: str, timeout_s: float, resend_s: float | None = None) -> tuple[bool, str]:
         """Call a std_srvs/Trigger service.
 
         Args:
             name: the service name.
             timeout_s: as for `call`.
+            resend_s: as for `call` (only for a trigger that may come twice).
 
         Returns:
             (success, message).
         """
-        response = self.call(Trigger, name, Trigger.Request(), timeout_s)
+        response = self.call(Trigger, name, Trigger.Request(), timeout_s, resend_s)
         return bool(response.success), str(response.message)
 
     def set_parameters(self, node: str, values: Mapping[str, Any], timeout_s: float) -> None:
@@ -142,7 +157,7 @@ class GraphClient:
         """
         request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
                                                     for k, v in values.items()])
-        response = self.call(SetParameters, f"{node}/set_parameters", request, timeout_s)
+        response = self.call(SetParameters, f"{node}/set_parameters", request, timeout_s, RESEND_S)
         for (key, _), result in zip(values.items(), response.results):
             if not result.successful:
                 raise GraphError(f"{node} refused {key}: {result.reason}")

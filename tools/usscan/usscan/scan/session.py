@@ -38,7 +38,7 @@ from std_srvs.srv import Trigger
 from us_common.geometry import Pose
 from us_common.ros import qos
 
-from ..graph_client import GraphClient, GraphError
+from ..graph_client import RESEND_S, GraphClient, GraphError
 from ..orchestrator import Graph
 from .graph import NAVIGATOR
 from .outcome import TIME_LIMIT_S, ScanOutcome, ScanRecord, judge
@@ -238,16 +238,16 @@ class ScanSession:
             GraphError: a service refused or never answered, or the sim did not run.
         """
         c, t = self.client, SERVICE_TIMEOUT_S
-        c.trigger(f"/{NAVIGATOR}/reset", t)
+        c.trigger(f"/{NAVIGATOR}/reset", t, RESEND_S)
         if self.method_loaded != (method, model):
             self._set_atomically(f"/{NAVIGATOR}", {"method": method, "model_path": model})
             self.method_loaded = (method, model)
-        c.trigger("/admittance/set_mode/hold", t)
+        c.trigger("/admittance/set_mode/hold", t, RESEND_S)
         # the sim holds still and the controller has answered its last state: nothing is in flight,
         # so the reset controller's first state sample is the placement's first
         held = self._pause(lambda: c.set_parameters("/sim", {"scenario_index": index, "pause_at_s": 0.0}, t),
                            self.pose_s, "the sim to hold still")
-        c.trigger("/admittance/reset", t)
+        c.trigger("/admittance/reset", t, RESEND_S)
         outcome: list[tuple[bool, str]] = []
         # the reset publishes the start state once (the sim holds still at t = 0): its stamp is t = 0
         reset_at = self._pause(lambda: outcome.append(c.trigger("/sim/reset", t)), held + 1e-6,
@@ -294,7 +294,7 @@ class ScanSession:
         request = SetParametersAtomically.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
                                                               for k, v in values.items()])
         result = self.client.call(SetParametersAtomically, f"{node}/set_parameters_atomically", request,
-                                  SERVICE_TIMEOUT_S).result
+                                  SERVICE_TIMEOUT_S, RESEND_S).result
         if not result.successful:
             raise GraphError(f"{node} refused {values}: {result.reason}")
 
@@ -307,7 +307,7 @@ class ScanSession:
     def _controller_parameters(self, names: list[str]) -> list:
         """The controller's parameter values (rcl_interfaces ParameterValue) of ``names``."""
         return list(self.client.call(GetParameters, "/admittance/get_parameters", GetParameters.Request(names=names),
-                                     SERVICE_TIMEOUT_S).values)
+                                     SERVICE_TIMEOUT_S, RESEND_S).values)
 
     def _controller_mode(self) -> str:
         values = self._controller_parameters(["mode"])
