@@ -10,7 +10,7 @@
     publish_rate_hz: 20.0             # /scan/target_pose between images (>= 10: the 0.2 s admittance watchdog)
     timeout_s: 60.0                   # not centred after this long: failed (timeout); dynamic
     stale_timeout_s: 10.0             # perception stale this long: failed (stale); dynamic
-    controller_timeout_s: 1.0         # no controller status this long: failed (fault); dynamic
+    controller_timeout_s: 2.0         # no controller status this long: failed (fault); dynamic
     controller_status_name: admittance
     set_controller_mode: true         # tracking_service at the start of a scan, hold_service at its end
     tracking_service: /admittance/set_mode/tracking

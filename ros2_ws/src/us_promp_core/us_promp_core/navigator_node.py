@@ -87,7 +87,7 @@ SPECS: tuple[ParameterSpec, ...] = (
                   1.0, 3600.0, dynamic=True),
     ParameterSpec("stale_timeout_s", 10.0, "perception stale (no valid features, confidence or pose within 0.2 s) "
                   "this long without a break fails the scan (stale)", "s", 0.5, 3600.0, dynamic=True),
-    ParameterSpec("controller_timeout_s", 1.0, "no controller /scan/status this long fails the scan (fault)", "s",
+    ParameterSpec("controller_timeout_s", 2.0, "no controller /scan/status this long fails the scan (fault)", "s",
                   0.2, 60.0, dynamic=True),
     ParameterSpec("controller_status_name", "admittance", "name of the controller's /scan/status messages"),
     ParameterSpec("set_controller_mode", True, "switch the controller: tracking_service at the start of a scan, "

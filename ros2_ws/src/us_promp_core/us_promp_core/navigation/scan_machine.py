@@ -173,7 +173,7 @@ class MachineConfig:
     timeout_s: float = 60.0
     lost_s: float = 1.0
     stale_timeout_s: float = 10.0
-    controller_timeout_s: float = 1.0
+    controller_timeout_s: float = 2.0
     max_speed_mps: float = 0.01
     max_angular_speed_radps: float = 0.2
     max_lead_m: float = 0.005
