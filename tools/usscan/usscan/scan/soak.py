@@ -17,8 +17,8 @@ the least-squares slope over all samples after the warm-up times their span. Why
   per process: the most a node of a robot PC may take on in a day without a restart). It catches
   every leak per message or per control cycle (one 64 KiB image per 30 Hz frame is about 2.7 GiB,
   one 1 KiB message per frame about 44 MiB, 500 bytes per 250 Hz cycle about 180 MiB over 25
-  minutes) and a per-trial leak of about 0.5 MiB or more (about 40 trials); it tolerates the
-  allocator's drift of a few MiB (freed arrays that glibc keeps mapped, a new arena).
+  minutes) and a per-trial leak of 0.25 MiB or more (some 80 trials after the warm-up); it tolerates
+  the allocator's drift of a few MiB (freed arrays that glibc keeps mapped, a new arena).
   Both measures, so that neither one step in the middle (the slope) nor noise in a window decides
   alone; the same absolute bound holds for longer runs, which makes them stricter.
 
