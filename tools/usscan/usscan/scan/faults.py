@@ -174,10 +174,8 @@ def time_at_rest(t: np.ndarray, positions: np.ndarray, onset_s: float, speed_mps
     speed = np.linalg.norm(positions[lag:] - positions[:-lag], axis=1) / np.maximum(t[lag:] - t[:-lag], 1e-9)
     st = t[lag:]
     moving = speed >= speed_mps
-    moving_t = st[moving]
-    after = np.searchsorted(moving_t, st, side="right")  # the first moving sample after each one
-    next_move = np.where(after < moving_t.size, moving_t[np.minimum(after, max(moving_t.size - 1, 0))], np.inf) \
-        if moving_t.size else np.full(st.size, np.inf)
+    moving_t = np.append(st[moving], np.inf)
+    next_move = moving_t[np.searchsorted(moving_t, st, side="right")]  # the first moving sample after each one
     rest = ~moving & (next_move > st + hold_s) & (st[-1] >= st + hold_s)  # still for hold_s from here, and seen
     return float(st[np.argmax(rest)] - onset_s) if rest.any() else math.nan
 
