@@ -17,7 +17,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 
 T = TypeVar("T")
-WAIT_S = 60.0  # upper bound for discovery and a first answer on a loaded 2-core machine
+WAIT_S = 180.0  # upper bound for discovery and a first answer on a 2-core machine 6x oversubscribed (a node start took > 60 s there)
 POLL_S = 0.01
 
 
