@@ -225,3 +225,42 @@ def block_log_likelihood(
         np.log(np.diag(cap_factor))
     )
     return -0.5 * (quad + log_det + values.size * np.log(2.0 * np.pi))
+
+
+def prefix_log_evidence(
+    mean: np.ndarray,
+    cov: np.ndarray,
+    psi: np.ndarray,
+    dims: slice | np.ndarray,
+    values: np.ndarray,
+    noise_cov: np.ndarray,
+    counts: np.ndarray,
+) -> tuple[PrefixPosteriors, np.ndarray]:
+    """``prefix_posteriors`` plus the marginal log-likelihood of each prefix, from one factorisation.
+
+    With S = C C^T over all k observations and e = C^-1 (y - A mu) (as ``prefix_posteriors``),
+    the first n observations have log N(y_1..n | A mu, S_1..n) = -0.5 (|e[:n b]|^2
+    + 2 sum log diag C[:n b] + n b log 2 pi): cumulative sums, so every prefix's evidence costs
+    nothing beyond the factorisation (Bayesian model averaging over models of the same data).
+
+    Args:
+        mean, cov, psi, dims, values, noise_cov, counts: as for ``prefix_posteriors``.
+
+    Returns:
+        (the posteriors as ``prefix_posteriors`` gives them, (F,) log-evidence of each prefix; 0 for
+        an empty prefix).
+
+    Raises:
+        ValueError: S is not numerically positive definite.
+    """
+    n_points, block = values.shape
+    whitened, step, factor = _whitened_update(mean, cov, psi, dims, values, noise_cov)
+    points = np.arange(n_points)
+    own = factor.reshape(n_points, block, n_points, block)[points, :, points, :]  # (k, b, b)
+    onestep = values - np.einsum("kij,kj->ki", own, step.reshape(n_points, block))
+    cumulative = np.cumsum(whitened * step[:, None], axis=0)
+    rows = np.asarray(counts, dtype=int) * block - 1
+    means = np.where((rows >= 0)[:, None], mean + cumulative[np.maximum(rows, 0)], mean)
+    terms = step**2 + 2.0 * np.log(np.diag(factor)) + np.log(2.0 * np.pi)
+    evidence = np.concatenate([[0.0], -0.5 * np.cumsum(terms)])[np.asarray(counts, dtype=int) * block]
+    return PrefixPosteriors(onestep=onestep, means=means), evidence
