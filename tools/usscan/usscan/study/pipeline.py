@@ -96,6 +96,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gammas", type=_numbers, default=grid.gammas, help="candidate interval adaptation gains")
     parser.add_argument("--quick", action="store_true", help="a short run (under a minute): 2 seeds, 10 test placements")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars on stderr")
+    parser.add_argument("--regimes", action="store_true",
+                        help="the regime study (issue 14, `regimes`): misspecified basis, few demonstrations, rendered "
+                             "image features, unknown phase, BMA and dual-width; writes results/study-regimes "
+                             "(results/tmp/study-regimes-quick with --quick)")
+    parser.add_argument("--regime-parts", default="headline,misspecification,few_demos,image_features",
+                        help="with --regimes: the parts to run, comma-separated (default all)")
+    parser.add_argument("--workers", type=int, default=2, help="with --regimes: worker processes (default 2)")
+    parser.add_argument("--image-seeds", type=int, default=2,
+                        help="with --regimes: seeds of the rendered-image part (default 2, from --seed)")
 
 
 def _check(args: argparse.Namespace) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -130,6 +139,10 @@ def _selected(args: argparse.Namespace, fractions: np.ndarray, params_path: Path
 
 def run(args: argparse.Namespace) -> int:
     """Run the study (and the selection if asked or needed); write json/md/png."""
+    if getattr(args, "regimes", False):
+        from .regimes import run as run_regimes
+
+        return run_regimes(args)
     if args.quick:
         args.seeds, args.test = 2, 10
     fractions, variants = _check(args)
