@@ -211,8 +211,24 @@ def test_quick_regimes_run_writes_the_files_and_the_schema(tmp_path):
     assert {(c["n_basis"], c["width"]) for c in cells} == {(8, 1.0), (8, 4.0), (15, 1.0), (15, 4.0)}
     assert [r["train_demos"] for r in doc["few_demos"]["rows"]] == [5, 12]
     assert doc["image_features"]["perception"]["0"]["test"]["frames"] > 0
+    assert set(doc["image_features"]["with_vs_without_moment_true_phase"]) == {"ipromp", "interval"}
     assert len(doc["phase"]["rows"]) == 4 and doc["answer"]
     table = (out / "regimes.md").read_text()
     assert "## Plain answer" in table and "## Misspecification" in table
     png = (out / "misspecification.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_worker_processes_give_the_numbers_of_one_process():
+    from usscan.study.regimes import RegimeConfig, run_all
+    from usscan.study.selection import SelectionGrid
+
+    config = RegimeConfig(seeds=(0, 1), train=8, test=2, fractions=(0.05, 0.3, 0.55), estimated_fractions=(0.05, 0.55),
+                          stride=3, n_basis=15, folds=3, grid=SelectionGrid((1.0, 4.0), (1e-6,), (1e-5,), (1e-3,), (10.0,)),
+                          ipromp=IPROMP, interval=INTERVAL, mis_n_basis=(8,), mis_widths=(2.0,), parts=("misspecification",))
+    inline, _ = run_all(config, 1, progress=False)
+    pooled, seconds = run_all(config, 2, progress=False)
+    assert set(pooled["misspecification"]) == {(0,), (1,)} and seconds["misspecification"] > 0
+    for seed in ((0,), (1,)):
+        for method, values in inline["misspecification"][seed][(8, 2.0)].items():
+            np.testing.assert_array_equal(pooled["misspecification"][seed][(8, 2.0)][method], values)

@@ -15,7 +15,7 @@ test 3000 + s / 4000 + s, as `pipeline`), every comparison paired on the same te
 - ``image_features``: features from rendered images through the committed U-Net plus the
   confidence moment (`image_features`), rendered at the 10 Hz observation rate for training and
   test, on fewer seeds (``--image-seeds``), models re-selected on the rendered training set; true
-  and estimated phase;
+  and estimated phase; the same without the confidence moment (its own selection);
 - ``phase``: every regime above that has both phases, side by side (no extra run).
 
 The estimated phase is scored at 5, 15, ..., 55 % (every other fraction of 5-55 %: a duration
@@ -198,13 +198,24 @@ def perception_quality(frames: list[Any]) -> dict[str, Any]:
             "confidence_moment": {"mean": round(float(moment.mean()), 4), "sd": round(float(moment.std()), 4)}}
 
 
+def without_moment(data: RegimeSet) -> RegimeSet:
+    """The rendered data without the confidence moment (the U-Net's area and centroid only)."""
+    keep = [0, 1, 2, 4, 5, 6]
+    tests = [RawTest(t.name, t.times_s, t.robot_mm, t.obs_index, t.obs_raw[:, :3]) for t in data.test]
+    return RegimeSet([a[:, keep] for a in data.train], data.durations_s, tests, data.feature_names[:3])
+
+
 def task_image(config: RegimeConfig, seed: int, train_frames: list[Any], test_frames: list[Any]) -> dict[str, Any]:
-    """Rendered features of one seed: models re-selected on them; both phases."""
+    """Rendered features of one seed: models re-selected on them; both phases; and without the moment."""
     data = image_set(config, seed, train_frames, test_frames)
     fitted, chosen = _reselected(data, config, 1)
     out = _score_all(data, fitted, config, ESTIMATED_CORE)
     out["selected"] = chosen
     out["perception"] = {"train": perception_quality(train_frames), "test": perception_quality(test_frames)}
+    plain = without_moment(data)
+    fitted, chosen = _reselected(plain, config, 1)
+    out["without_moment"] = _score_all(plain, fitted, config, ESTIMATED_CORE)
+    out["without_moment"]["selected"] = chosen
     return out
 
 

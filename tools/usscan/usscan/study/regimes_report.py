@@ -149,6 +149,13 @@ def image_section(per_seed: dict[tuple, Any], headline: dict[tuple, Any], config
                            "true_phase_at_estimated_fractions": _matched_true(per_seed, keys, config),
                            "perception": {str(k[0]): per_seed[k]["perception"] for k in keys},
                            "selected": {str(k[0]): per_seed[k]["selected"] for k in keys}}
+    plain = {k: per_seed[k]["without_moment"] for k in keys if "without_moment" in per_seed[k]}
+    if len(plain) == len(keys):
+        out["without_moment"] = _both_phases(plain, keys, config)
+        out["with_vs_without_moment_true_phase"] = {
+            m: paired(low_fraction_mean(_stack(plain, keys, "true_phase", m), config.fraction_array),
+                      low_fraction_mean(_stack(per_seed, keys, "true_phase", m), config.fraction_array))
+            for m in ("ipromp", "interval")}
     if headline and all(k in headline for k in keys):
         n = config.image_test
         versus = {}
@@ -217,6 +224,10 @@ def _answer(doc: dict[str, Any]) -> list[str]:
     if "image_features" in doc:
         c = doc["image_features"]["true_phase"]["comparisons"]["ipromp_vs_interval"]
         lines.append("Rendered image features (U-Net + confidence moment): " + verdict(c, "interval", "iProMP") + ".")
+        moment = doc["image_features"].get("with_vs_without_moment_true_phase")
+        if moment:
+            lines.append("The confidence moment as a fourth feature (iProMP, with vs without): "
+                         + verdict(moment["ipromp"], "with the moment", "without it") + ".")
     if "beyond_paper" in doc:
         for phase, b in doc["beyond_paper"].items():
             lines.append(f"Beyond the paper ({phase.replace('_', ' ')}): best {LABELS[b['best']]}, then "
@@ -353,6 +364,14 @@ def markdown(doc: dict[str, Any]) -> str:
         lines += [f"## Rendered image features (seeds {im['seeds']}, {im['true_phase']['placements']} placements)", ""]
         for phase in ("true_phase", "estimated_phase"):
             lines += [f"### {phase.replace('_', ' ')}", ""] + _method_table(im[phase], ["ipromp", "interval", "bma", "dual"]) + [""]
+        if "without_moment" in im:
+            lines += ["### without the confidence moment (area and centroid only, re-selected)", ""]
+            for phase in ("true_phase", "estimated_phase"):
+                lines += [f"{phase.replace('_', ' ')}:", ""] + _method_table(im["without_moment"][phase],
+                                                                             ["ipromp", "interval", "bma", "dual"]) + [""]
+            lines += ["Adding the moment (true phase, without → with): "
+                      + "; ".join(f"{LABELS[k]} {v['baseline_mean']:.3f} → {v['other_mean']:.3f} mm ({_pct(v)})"
+                                  for k, v in im["with_vs_without_moment_true_phase"].items()), ""]
         if "geometric_vs_image_true_phase" in im:
             lines += ["Perfect segmentation (study parameters) vs rendered features, same placements, true phase: "
                       + "; ".join(f"{LABELS[k]} {v['baseline_mean']:.3f} → {v['other_mean']:.3f} mm ({_pct(v)})"
@@ -387,8 +406,8 @@ def heat_map(path: Path, doc: dict[str, Any]) -> None:
               ("ipromp_vs_interval", "interval (upper 2w, lower w/2) vs that iProMP:\nimprovement (%)", "comparison"),
               ("ipromp_vs_bma", "BMA of the same two vs that iProMP:\nimprovement (%)", "comparison"),
               ("ipromp_vs_dual", "dual-width (2w and w/2) vs that iProMP:\nimprovement (%)", "comparison")]
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.4 * len(panels), 4.2))
-    for ax, (key, title, kind) in zip(axes, panels):
+    fig, axes = plt.subplots(2, 2, figsize=(11.5, 9.0))
+    for ax, (key, title, kind) in zip(axes.ravel(), panels):
         grid = np.full((len(ns), len(ws)), np.nan)
         sig = np.zeros_like(grid, dtype=bool)
         for i, n in enumerate(ns):
@@ -420,7 +439,7 @@ def heat_map(path: Path, doc: dict[str, Any]) -> None:
         ax.set_ylabel("basis functions N")
         ax.set_title(title, fontsize=9)
         fig.colorbar(image, ax=ax, fraction=0.046)
-    fig.suptitle(f"Misspecified basis: in-plane RMSE at 5-55 % observed, {m['placements']} test placements, true phase "
+    fig.suptitle(f"Misspecified basis: in-plane RMSE at 5-55 % observed, {m['placements']} test placements, true phase\n"
                  "(* 95 % interval excludes 0; box: the cross-validated choice)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
