@@ -1,7 +1,9 @@
 """sim_node + admittance_node + clinician_node through real topics (inside scripts/isolated).
 
 The three installed executables run as a graph of the orchestrator, each with its shipped
-parameter file (the expert path shortened to 4-5 s, no images). The test asks the clinician to
+parameter file (the expert path shortened to 4-5 s, no images), in the sim's lockstep with the
+controller and the hand (as `usscan record` runs them), so that a loaded machine changes nothing but
+the wall time. The test asks the clinician to
 demonstrate (~/start) and checks that it ends centred, that the probe path the sim published
 follows the expert path within 2 mm, and that a sim reset loads the next scenario (idle). All waits
 are for conditions, bounded by a generous wall-clock deadline.
@@ -61,10 +63,12 @@ def graph_and_bench(tmp_path_factory):
         mp.setenv("ROS_DOMAIN_ID", str(20 + (os.getpid() + 17) % 80))  # private to this test process
         specs = [
             NodeSpec("us_sim_bridge", "sim_node", params_files=["config/sim.yaml"],
-                     parameters={"seed": 3, "image_rate_hz": 0.0}),
-            NodeSpec("us_admittance", "admittance_node", params_files=["config/admittance.yaml"]),
+                     parameters={"seed": 3, "image_rate_hz": 0.0, "lockstep.enabled": True,
+                                 "lockstep.frame_consumers": "", "lockstep.hand": True, "lockstep.timeout_s": 5.0}),
+            NodeSpec("us_admittance", "admittance_node", params_files=["config/admittance.yaml"],
+                     parameters={"lockstep": True, "use_sim_time": False}),
             NodeSpec("us_sim_bridge", "clinician_node", params_files=["config/clinician.yaml"],
-                     parameters={"expert.duration_s": list(DURATION_S)}),
+                     parameters={"expert.duration_s": list(DURATION_S), "lockstep": True}),
         ]
         with Graph(specs, tmp_path_factory.mktemp("clinician_graph")) as graph, Bench() as bench:
             bench.wait_for(lambda: bench.last("clinician").get("state") == "idle", "the clinician idle")

@@ -15,6 +15,12 @@ a private network namespace (it prints how to join it), then for each scenario o
 4. ``--tail`` s of sim time later, once the recorder has written messages up to that time (its
    ~/status ``written_until_ns``), ``/recorder/stop`` completes ``DIR/<bag>``.
 
+By default the graph runs in the sim's lockstep (`us_sim_bridge.lockstep`): after each state sample
+the sim waits for the controller's command and the clinician's hand (``lockstep.hand``), after each
+image for segmentation and confidence, so a demonstration is the same on a slow or loaded machine as
+on a fast one (``--real-time-factor`` caps the pace). ``--free-running`` runs every node on at its
+own speed instead, as a real clinician would: the graph must then keep up with real time.
+
 At the end it prints a table (outcome, sim and wall time, real-time factor, bag size, messages
 published vs recorded) and writes it to ``DIR/recording.json``. Exit code 0 when every
 demonstration ended centred, 1 when some did not (their bags are kept: training skips them with
@@ -42,6 +48,8 @@ EXIT_GRAPH_FAILED = 3
 SERVICE_TIMEOUT_S = 60.0
 STARTUP_TIMEOUT_S = 120.0  # torch and the U-Net load, the confidence map's kernel builds on first use
 CLINICIAN = "clinician"
+#: the nodes whose /sim/frame_done each image waits for in the lockstep (the recorder only listens)
+LOCKSTEP_FRAME_CONSUMERS = ("segmentation", "confidence")
 RECORDER_NICE = -10
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 
@@ -58,7 +66,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tail", type=float, default=0.5,
                         help="sim seconds recorded after the clinician's end (default 0.5)")
     parser.add_argument("--real-time-factor", type=float, default=1.0,
-                        help="the sim's pace, a multiple of real time (default 1; the graph must keep up)")
+                        help="the sim's pace, a multiple of real time (default 1): its cap in the lockstep; "
+                             "with --free-running the graph must keep up with it")
+    parser.add_argument("--free-running", action="store_true",
+                        help="no lockstep: every node runs on at its own speed, as with a real clinician "
+                             "(a slow or loaded machine then changes the demonstrations)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the clinician's variation (default 0)")
     parser.add_argument("--log-dir", type=Path, default=None, help="per-node logs (default DIR/logs)")
     parser.add_argument("--name", default="record", help="name to join the graph by (default 'record')")
@@ -102,23 +114,26 @@ def bag_name(index: int, scenario: str) -> str:
 
 
 def graph_specs(scenario_file: Path, out_dir: Path, images: bool, real_time_factor: float,
-                seed: int) -> list[NodeSpec]:
+                seed: int, lockstep: bool = True) -> list[NodeSpec]:
     """The demonstration graph: sim, segmentation, confidence, admittance, clinician and recorder.
 
     Args:
         scenario_file: the scenario file the sim loads.
         out_dir: the recorder's bag folder.
         images: record /us/image and /us/mask.
-        real_time_factor: the sim's pace, a multiple of real time.
+        real_time_factor: the sim's pace, a multiple of real time (with the lockstep: its cap).
         seed: the clinician's seed.
+        lockstep: the sim waits for the controller, the clinician's hand and perception
+            (`LOCKSTEP_FRAME_CONSUMERS`); False: every node runs on at its own speed.
 
     Returns:
         The node specs.
     """
     return [
-        *robot_graph_specs(scenario_file, real_time_factor),
+        *robot_graph_specs(scenario_file, real_time_factor,
+                           frame_consumers=LOCKSTEP_FRAME_CONSUMERS if lockstep else None, hand=lockstep),
         NodeSpec("us_sim_bridge", "clinician_node", params_files=["config/clinician.yaml"],
-                 parameters={"seed": seed}),
+                 parameters={"seed": seed, "lockstep": lockstep}),
         NodeSpec("us_demonstrations", "recorder_node", params_files=["config/recorder.yaml"],
                  parameters={"out_dir": str(out_dir), "images": images, "recorded_by": "usscan record"}),
     ]
@@ -160,7 +175,8 @@ def run(args: argparse.Namespace) -> int:
     per_bag = BAG_BYTES_WITHOUT_IMAGES if args.no_images else BAG_BYTES_WITH_IMAGES
     out_dir = check_output_folder(args.out.resolve(), len(scenarios) * per_bag)  # before any node starts
     log_dir = args.log_dir or out_dir / "logs"
-    specs = graph_specs(args.scenarios.resolve(), out_dir, not args.no_images, args.real_time_factor, args.seed)
+    specs = graph_specs(args.scenarios.resolve(), out_dir, not args.no_images, args.real_time_factor, args.seed,
+                        lockstep=not args.free_running)
     print(f"starting {len(specs)} nodes: {', '.join(s.label for s in specs)} (logs in {log_dir})", file=sys.stderr)
     results: list[DemoResult] = []
     started = time.monotonic()

@@ -19,7 +19,7 @@ LOCKSTEP_TIMEOUT_S = 5.0
 
 def robot_graph_specs(scenario_file: Path, real_time_factor: float,
                       frame_consumers: tuple[str, ...] | None = None,
-                      reset_clock_grid_s: float = 0.0) -> list[NodeSpec]:
+                      reset_clock_grid_s: float = 0.0, hand: bool = False) -> list[NodeSpec]:
     """sim_node (on the scenario file's first placement), segmentation, confidence and admittance.
 
     Args:
@@ -30,6 +30,8 @@ def robot_graph_specs(scenario_file: Path, real_time_factor: float,
             controller's command after each state sample, and perception reporting each frame done.
         reset_clock_grid_s: the sim's ``reset_clock_grid_s`` (0: the clock goes on one step after
             each placement's end).
+        hand: with the lockstep, the sim also waits for the clinician's hand after each state sample
+            (``lockstep.hand``; the clinician runs with ``lockstep: true``).
 
     Returns:
         The node specs, in start order.
@@ -39,7 +41,7 @@ def robot_graph_specs(scenario_file: Path, real_time_factor: float,
            "reset_clock_grid_s": reset_clock_grid_s}
     if lockstep:
         sim |= {"lockstep.enabled": True, "lockstep.frame_consumers": ",".join(frame_consumers),
-                "lockstep.timeout_s": LOCKSTEP_TIMEOUT_S}
+                "lockstep.timeout_s": LOCKSTEP_TIMEOUT_S, "lockstep.hand": hand}
     return [
         NodeSpec("us_sim_bridge", "sim_node", params_files=["config/sim.yaml"], parameters=sim),
         NodeSpec("us_perception", "segmentation_node", params_files=["config/segmentation.yaml"],

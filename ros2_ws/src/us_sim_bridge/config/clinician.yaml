@@ -6,6 +6,7 @@
   ros__parameters:
     use_sim_time: true
     control_rate_hz: 250.0            # /sim/hand_wrench while guiding (sim time)
+    lockstep: false                   # true: answer each /probe/pose with a stamped /sim/hand_wrench (the sim's lockstep.hand)
     status_rate_hz: 10.0              # /scan/status (and at once on a change of state)
     start_on_launch: false            # true: demonstrate the first scenario without ~/start
     seed: 0                           # the expert path's variation, with the scenario's content

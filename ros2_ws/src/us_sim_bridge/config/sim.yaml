@@ -11,6 +11,7 @@
     lockstep:                         # us_sim_bridge.lockstep (off: the sim runs on at real_time_factor)
       enabled: false
       frame_consumers: "navigator"    # comma-separated names whose /sim/frame_done each image waits for
+      hand: false                     # also wait for the clinician's /sim/hand_wrench after each state sample
       timeout_s: 1.0                  # wall s before a silent participant is no longer waited for
     pause_at_s: -1.0                  # dynamic; hold still at this time since the last reset (-1 = never)
     reset_clock_grid_s: 0.0           # > 0: each reset starts the clock at the next multiple of this

@@ -43,6 +43,36 @@ def test_waiting_for_an_answer_leaves_the_command_for_its_turn():
     assert line and "controller" in line and silent.absent() == ("controller",)
 
 
+def test_with_the_hand_each_state_also_waits_for_its_wrench():
+    lockstep = Lockstep((), timeout_s=5.0, hand=True)
+    assert lockstep.hand
+    threading.Timer(0.05, lockstep.hand_received, (4_000_000, [1.0, 0, 0, 0, 0, 0])).start()
+    wrench, line = lockstep.take_hand(4_000_000, lambda: False)
+    assert wrench == (1.0, 0, 0, 0, 0, 0) and line is None
+    # a skipped sample: the first answer after it stands in (and the ones before it are dropped)
+    lockstep.hand_received(12_000_000, [2.0] * 6)
+    lockstep.hand_received(16_000_000, [3.0] * 6)
+    assert lockstep.take_hand(8_000_000, lambda: False)[0] == (2.0,) * 6
+    assert lockstep.take_hand(16_000_000, lambda: False)[0] == (3.0,) * 6
+    # a pause waits for both participants
+    lockstep.command_received(20_000_000, [0.0] * 7)
+    threading.Timer(0.05, lockstep.hand_received, (20_000_000, [0.0] * 6)).start()
+    assert lockstep.wait_answer(20_000_000, lambda: False) is None
+    silent = Lockstep((), timeout_s=1.0, clock=FakeClock(), hand=True)
+    silent.command_received(4_000_000, [0.0] * 7)
+    wrench, line = silent.take_hand(4_000_000, lambda: False)
+    assert wrench is None and "hand" in line and silent.absent() == ("hand",)
+    assert silent.take_command(4_000_000, lambda: False) == ((0.0,) * 7, None)
+
+
+def test_without_the_hand_its_wrenches_are_not_waited_for():
+    lockstep = Lockstep((), timeout_s=5.0)
+    lockstep.hand_received(4_000_000, [1.0] * 6)
+    assert not lockstep.hand and lockstep.take_hand(4_000_000, lambda: False) == (None, None)
+    lockstep.command_received(4_000_000, [0.0] * 7)
+    assert lockstep.wait_answer(4_000_000, lambda: False) is None
+
+
 def test_each_frame_consumer_must_be_done_with_the_image():
     lockstep = Lockstep(("navigator", "recorder"), timeout_s=5.0)
     lockstep.frame_done("navigator", 100)

@@ -7,10 +7,12 @@ Subscribes: /sim/scenario (std_msgs/String, the scenario's JSON, latched: each o
   labelled; used with ``require_image_centred``).
 Publishes: /sim/hand_wrench (geometry_msgs/WrenchStamped, ``world``: force at and torque about the
   probe origin) every ``1 / control_rate_hz`` s of the node clock (sim time) while guiding, one zero
-  wrench when it ends; /scan/status (diagnostic_msgs/DiagnosticStatus, name = the node name,
-  message = the state, values: state, reason, centred, scenario, progress, path_error_mm,
-  max_path_error_mm, roll_error_deg, elapsed_s, path_duration_s) at ``status_rate_hz`` and at once
-  on a change of state.
+  wrench when it ends; with ``lockstep`` one for every /probe/pose instead (stamped with the pose's
+  stamp, zero when not guiding), the hand stepped on the pose's time: the sim's ``lockstep.hand``
+  applies it at that sample's turn, so a demonstration does not depend on the machine's speed;
+  /scan/status (diagnostic_msgs/DiagnosticStatus, name = the node name, message = the state,
+  values: state, reason, centred, scenario, progress, path_error_mm, max_path_error_mm,
+  roll_error_deg, elapsed_s, path_duration_s) at ``status_rate_hz`` and at once on a change of state.
 Service: ~/start (std_srvs/Trigger): switch the controller to hand guiding
   (``controller_mode_service``) and demonstrate the loaded scenario; ``start_on_launch`` does
   the same for the first scenario. A new scenario (a sim reset) ends a running demonstration and
@@ -66,28 +68,35 @@ class ClinicianNode(Node):
         self._setpoint: float | None = None
         self._features: tuple[bool, float] | None = None
         self._last: HandCommand | None = None
-        self._ticks = 0
-        self._status_every = max(1, round(self.params["control_rate_hz"] / self.params["status_rate_hz"]))
+        self._lockstep = bool(self.params["lockstep"])
+        self._pose_ns = -1  # the stamp of the newest /probe/pose (lockstep: the node's clock)
+        self._status_at: float | None = None  # node clock of the last periodic status (s)
 
         self.hand_pub = self.create_publisher(WrenchStamped, "/sim/hand_wrench", qos.RELIABLE)
         self.status_pub = self.create_publisher(DiagnosticStatus, "/scan/status", qos.RELIABLE)
         self.create_subscription(String, "/sim/scenario", self._on_scenario, qos.LATCHED)
-        # only the newest pose: after a hold-up the hand reacts to where the probe is, not to a backlog
-        self.create_subscription(PoseStamped, "/probe/pose", self._on_pose, NEWEST_RELIABLE)
+        # free-running, only the newest pose: after a hold-up the hand reacts to where the probe is, not to a
+        # backlog; lockstep: every pose is answered (the sim waits for each answer, so no backlog builds up)
+        self.create_subscription(PoseStamped, "/probe/pose", self._on_pose,
+                                 qos.RELIABLE if self._lockstep else NEWEST_RELIABLE)
         self.create_subscription(DiagnosticStatus, "/scan/status", self._on_status, qos.RELIABLE)
         self.create_subscription(Float32MultiArray, "/us/features", self._on_features, qos.RELIABLE)
         self.create_service(Trigger, "~/start", self._on_start)
         self.mode_client = self.create_client(Trigger, self.params["controller_mode_service"])
         self._wrench_msg = WrenchStamped()
         self._wrench_msg.header.frame_id = "world"
-        self.timer = self.create_timer(1.0 / self.params["control_rate_hz"], self._on_timer)
+        self.timer = None if self._lockstep else self.create_timer(1.0 / self.params["control_rate_hz"], self._step)
         self.get_logger().info(
-            f"clinician: hand at {self.params['control_rate_hz']:g} Hz "
-            f"({'sim' if self.get_parameter('use_sim_time').value else 'wall'} time), "
+            "clinician: hand " + ("on every /probe/pose (lockstep)" if self._lockstep else
+                                  f"at {self.params['control_rate_hz']:g} Hz "
+                                  f"({'sim' if self.get_parameter('use_sim_time').value else 'wall'} time)") + ", "
             f"start {'on the first scenario' if self.params['start_on_launch'] else 'on ~/start'}")
 
     # ------------------------------------------------------------------ helpers
     def _now(self) -> float:
+        """The node's time (s): the newest pose's stamp in the lockstep, else the node clock."""
+        if self._lockstep:
+            return max(self._pose_ns, 0) * 1e-9
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _error(self, text: str) -> None:
@@ -123,9 +132,15 @@ class ClinicianNode(Node):
         try:
             if msg.header.frame_id not in WORLD_FRAMES:
                 raise ValueError(f"frame '{msg.header.frame_id}', need 'world'")
-            self._pose = (pose_from_msg(msg.pose), self._now())
+            pose = pose_from_msg(msg.pose)
         except ValueError as exc:
             self._error(f"ignored /probe/pose: {exc}")
+            return
+        if self._lockstep:
+            self._pose_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self._pose = (pose, self._now())
+        if self._lockstep:
+            self._step()
 
     def _on_status(self, msg: DiagnosticStatus) -> None:
         if msg.name != self.params["controller_status_name"]:
@@ -191,7 +206,8 @@ class ClinicianNode(Node):
         return HandCommand(zero, zero, self.clinician.phase, self.clinician.reason, 0.0, float("nan"), 0.0,
                            float("nan"), 0.0)
 
-    def _on_timer(self) -> None:
+    def _step(self) -> None:
+        """One hand step at the node's time: the wrench while guiding, the status when due."""
         now = self._now()
         p = self.params
         was = self.clinician.phase
@@ -204,23 +220,27 @@ class ClinicianNode(Node):
             (features is True) if p["require_image_centred"] else None)
         self._last = command
         if command.phase is Phase.GUIDING:
-            self._publish_wrench(command.wrench, now)
-        elif was is Phase.GUIDING:
+            self._publish_wrench(command.wrench)
+        elif was is Phase.GUIDING or self._lockstep:  # the lockstep waits for an answer to every pose
             self._release()
-        self._ticks += 1
         if command.phase is not was:
             self.get_logger().info(self._describe(command))
-        if command.phase is not was or self._ticks % self._status_every == 0:
+        due = self._status_at is None or not 0.0 <= now - self._status_at < 1.0 / p["status_rate_hz"] - 1e-9
+        if command.phase is not was or due:
             self._publish_status(command)
+            if due:
+                self._status_at = now
 
-    def _publish_wrench(self, wrench: np.ndarray, now: float) -> None:
-        set_stamp(self._wrench_msg.header, int(round(now * 1e9)))
+    def _publish_wrench(self, wrench: np.ndarray) -> None:
+        """Publish the hand's wrench stamped now (lockstep: exactly the newest pose's stamp)."""
+        stamp_ns = self._pose_ns if self._lockstep else int(round(self._now() * 1e9))
+        set_stamp(self._wrench_msg.header, max(stamp_ns, 0))
         fill_wrench(self._wrench_msg.wrench, wrench)
         self.hand_pub.publish(self._wrench_msg)
 
     def _release(self) -> None:
         """One zero wrench: the hand lets go now (the sim would after its timeout)."""
-        self._publish_wrench(np.zeros(6), self._now())
+        self._publish_wrench(np.zeros(6))
 
     def _describe(self, c: HandCommand) -> str:
         text = f"{c.phase.value}" + (f" ({c.reason.value})" if c.reason.value else "")

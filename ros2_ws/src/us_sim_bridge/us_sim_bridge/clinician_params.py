@@ -58,6 +58,9 @@ def _hand_spec(name: str) -> ParameterSpec:
 SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("control_rate_hz", 250.0, "rate of /sim/hand_wrench while guiding (node clock: sim time)", "Hz",
                   10.0, 1000.0),
+    ParameterSpec("lockstep", False, "step on each /probe/pose (the sim's state sample) instead of a timer and "
+                  "answer it with one /sim/hand_wrench stamped with it, zero when not guiding (the sim's "
+                  "lockstep.hand waits for it); control_rate_hz is then the sim's state rate"),
     ParameterSpec("status_rate_hz", 10.0, "rate of /scan/status (also sent at once on a change of state)", "Hz",
                   0.5, 100.0),
     ParameterSpec("start_on_launch", False, "start the demonstration of the first scenario without ~/start"),

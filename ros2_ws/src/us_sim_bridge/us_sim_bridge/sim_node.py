@@ -4,8 +4,8 @@ A thread of the node runs `SimRunner.run` (the physics at ``physics_rate_hz`` of
 to ``real_time_factor`` x real time, 0: as fast as possible) and publishes what each step makes
 due; the executor serves the subscriptions, the service and the parameters. With
 ``lockstep.enabled`` the thread also waits for the graph's answers (`us_sim_bridge.lockstep`: the
-controller's command after each state sample, each frame consumer's /sim/frame_done of an image
-before the next image), so the run does not depend on the machine's speed; ``pause_at_s`` holds the sim still at a given time
+controller's command after each state sample, with ``lockstep.hand`` also the clinician's hand
+wrench for it, each frame consumer's /sim/frame_done of an image before the next image), so the run does not depend on the machine's speed; ``pause_at_s`` holds the sim still at a given time
 after a reset (a scan client starts a scan from a state that does not depend on its own speed); once it holds
 still (and, with the lockstep, the controller has answered the last state sample) it says so on
 /sim/paused. Sim time restarts from the scenario's t = 0 at each reset but /clock keeps increasing across
@@ -30,7 +30,8 @@ Publishes (frames and QoS as in ARCHITECTURE.md):
 Subscribes: /sim/frame_done (std_msgs/Header, `us_common.ros.frame_done`; with the lockstep on),
   /velocity_controller/commands (std_msgs/Float64MultiArray, 7 joint velocities, rad/s;
   none for ``command_timeout_s`` of sim time -> zero), /sim/hand_wrench (geometry_msgs/WrenchStamped,
-  frame ``world``: force at and torque about the probe origin; held until ``hand_wrench_timeout_s``).
+  frame ``world``: force at and torque about the probe origin; held until ``hand_wrench_timeout_s``;
+  with ``lockstep.hand``, keyed by its stamp and applied at that state sample's turn).
 Service: ~/reset (std_srvs/Trigger): loads the scenario the parameters select (scenario_file +
   scenario_index, or seed). Bad input (wrong length, NaN/Inf, wrong frame, a scenario that is
   invalid or out of reach) is refused with a logged error; the robot stays where it is.
@@ -41,6 +42,8 @@ import json
 import sys
 import threading
 from typing import Any
+
+import numpy as np
 
 from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
 from rclpy.node import Node
@@ -81,7 +84,8 @@ class SimNode(Node):
         self.runner.move_patient(self.params["patient_motion.shift_xy_m"], self.params["patient_motion.turn_rad"],
                                  self.params["patient_motion.speed_mps"],
                                  self.params["patient_motion.angular_speed_radps"])
-        self.lockstep = (Lockstep(self.params.frame_consumers, self.params["lockstep.timeout_s"])
+        self.lockstep = (Lockstep(self.params.frame_consumers, self.params["lockstep.timeout_s"],
+                                  hand=self.params["lockstep.hand"])
                          if self.params["lockstep.enabled"] else None)
         self._last_image_ns = -1  # lockstep: the stamp of the last image published
         self._last_state_ns = -1  # the stamp of the last state sample published
@@ -114,7 +118,8 @@ class SimNode(Node):
             f"state {self.params['physics_rate_hz'] / self.params.steps_per_state:g} Hz, "
             f"images {self.params['image_rate_hz']:g} Hz, real-time factor {self.params['real_time_factor']:g} "
             f"(0 = as fast as possible)" + (
-                f", lockstep with the controller and {list(self.lockstep.frame_consumers)}"
+                f", lockstep with the controller{', the hand' if self.lockstep.hand else ''} and "
+                f"{list(self.lockstep.frame_consumers)}"
                 if self.lockstep is not None else ""))
         self._stop = threading.Event()
         self._loop = threading.Thread(target=self._run, name="sim_loop", daemon=True)
@@ -188,6 +193,10 @@ class SimNode(Node):
             self._log_lockstep(line)
             if command is not None:
                 self._apply_command(command)
+            wrench, line = lockstep.take_hand(previous, self._stopped)
+            self._log_lockstep(line)
+            if wrench is not None:
+                self._apply_hand_wrench(np.asarray(wrench))
 
     def _log_lockstep(self, line: str | None) -> None:
         if line:
@@ -229,10 +238,20 @@ class SimNode(Node):
 
     def _on_hand_wrench(self, msg: WrenchStamped) -> None:
         values = wrench_to_array(msg.wrench)
-        why = (f"frame '{msg.header.frame_id}', need frame 'world'" if msg.header.frame_id not in HAND_FRAMES
-               else self.runner.set_hand_wrench(values[:3], values[3:]))
+        if msg.header.frame_id not in HAND_FRAMES:
+            self._refuse_hand_wrench(values, f"frame '{msg.header.frame_id}', need frame 'world'")
+        elif self.lockstep is not None and self.lockstep.hand:  # applied at its turn (the stamp's state)
+            self.lockstep.hand_received(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, values)
+        else:
+            self._apply_hand_wrench(values)
+
+    def _apply_hand_wrench(self, values: np.ndarray) -> None:
+        why = self.runner.set_hand_wrench(values[:3], values[3:])
         if why:
-            self.get_logger().error(f"refused hand wrench {values.tolist()}: {why}", throttle_duration_sec=THROTTLE_S)
+            self._refuse_hand_wrench(values, why)
+
+    def _refuse_hand_wrench(self, values: np.ndarray, why: str) -> None:
+        self.get_logger().error(f"refused hand wrench {values.tolist()}: {why}", throttle_duration_sec=THROTTLE_S)
 
     def _apply(self, changes: dict[str, Any]) -> None:
         if "real_time_factor" in changes:

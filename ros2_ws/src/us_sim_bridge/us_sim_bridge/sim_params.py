@@ -31,6 +31,8 @@ SPECS: tuple[ParameterSpec, ...] = (
                   "real_time_factor then caps the pace"),
     ParameterSpec("lockstep.frame_consumers", "navigator", "comma-separated names whose /sim/frame_done each image "
                   "waits for ('' = none)"),
+    ParameterSpec("lockstep.hand", False, "also wait after each state sample for the hand's /sim/hand_wrench "
+                  "stamped with it (the clinician with lockstep: true; a hand-guided demonstration)"),
     ParameterSpec("lockstep.timeout_s", 1.0, "wall time a lockstep participant may take before the sim stops "
                   "waiting for it (until it answers again)", "s", 0.01, 60.0),
     ParameterSpec("pause_at_s", -1.0, "hold still once the time since the last reset reaches this; "

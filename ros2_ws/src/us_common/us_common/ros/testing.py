@@ -178,10 +178,14 @@ class TopicProbe:
         return future.result()
 
     def close(self) -> None:
-        """Stop spinning, destroy the node, shut the context down."""
-        self.executor.shutdown(timeout_sec=2.0)
+        """Stop spinning, destroy the node, shut the context down.
+
+        The spin thread is joined before the node goes: destroying it under a thread still in the
+        executor's wait (a loaded machine is slow to wake it) raised in that thread.
+        """
+        self.executor.shutdown(timeout_sec=WAIT_S)
         if self._thread is not None:
-            self._thread.join(timeout=2.0)
+            self._thread.join(timeout=WAIT_S)
         self.node.destroy_node()
         self.context.try_shutdown()
 
