@@ -92,7 +92,27 @@ def test_every_declared_parameter_reaches_the_controller(context):
         np.testing.assert_allclose(c.ik.velocity_limits, c.kinematics.velocity_limits * 0.4)
         assert c.force_setpoint.rate == 3.0
         assert node.timer is None  # lockstep: one cycle per state sample, no timer
-        assert node._status_every == 40
+        assert node._status_period_s == pytest.approx(0.2)
+    finally:
+        node.destroy_node()
+
+
+def test_the_status_comes_every_period_of_the_clock_however_few_cycles_run(context):
+    node = AdmittanceNode(context=context, parameter_overrides=overrides({"lockstep": True, "status_rate_hz": 10.0}))
+    sent = []
+    node.status_pub.publish = sent.append
+    try:
+        def cycles_at(stamps_s):
+            before = len(sent)
+            for t in stamps_s:
+                node._state_ns = int(round(t * 1e9))
+                node._publish_status(node.controller.step(node._now()))
+            return len(sent) - before
+
+        cycles_at([100.0])  # the first cycle reports (and the state the controller starts in)
+        assert cycles_at(100.004 + 0.004 * np.arange(249)) == 9  # 1 s at 250 Hz: one per 0.1 s
+        assert cycles_at(101.0 + 0.08 * np.arange(13)) == 10  # starved, a cycle every 80 ms: still each 0.1 s slot
+        assert cycles_at([102.5, 102.55]) == 1  # a long gap: once, then nothing new within the period
     finally:
         node.destroy_node()
 

@@ -22,6 +22,7 @@ ignored; the node never dies of an input.
 """
 from __future__ import annotations
 
+import math
 import sys
 from collections import deque
 from typing import Any
@@ -63,8 +64,8 @@ class AdmittanceNode(Node):
         urdf = self.params.urdf_path or str(panda_probe_urdf_path())
         self.controller = AdmittanceController(self.params, PandaProbeKinematics(urdf))
         self._last_key: tuple | None = None
-        self._cycles = 0
-        self._status_every = max(1, round(self.params.control_rate_hz / self.params.status_rate_hz))
+        self._status_period_s = 1.0 / self.params.status_rate_hz
+        self._status_slot: int | None = None  # the node-clock slot (of one status period) last reported
         self._state_ns = -1  # lockstep: the stamp (ns) of the state sample of the current cycle
         self._cycle_ns = -1  # lockstep: the stamp of the last cycle
         self._pending_joints: dict[int, JointState] = {}  # lockstep: samples waiting for their pair, by stamp
@@ -207,7 +208,12 @@ class AdmittanceNode(Node):
             self.publish_zero()
 
     def _publish_status(self, out: ControlOutput) -> None:
-        self._cycles += 1
+        """The status on a change, and in the first cycle of each status period of the node's clock.
+
+        By the clock, not by a count of cycles: a starved process runs fewer cycles, and its status
+        must still come every period (the navigator takes a silent controller for a dead one).
+        """
+        slot = math.floor(self._now() / self._status_period_s + 1e-6)
         key = (out.mode, out.state, out.fault)
         changed = key != self._last_key
         if changed:
@@ -216,9 +222,10 @@ class AdmittanceNode(Node):
                 self.get_logger().error(text)
             else:
                 self.get_logger().info(text)
-        if changed or self._cycles % self._status_every == 0:
+        if changed or slot != self._status_slot:
             self.status_pub.publish(status_message(out))
             self._last_key = key
+            self._status_slot = slot
 
     def publish_zero(self) -> None:
         """One zero-velocity command (on shutdown)."""
