@@ -30,6 +30,7 @@ import math
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 
@@ -282,7 +283,7 @@ def run_faults(args: argparse.Namespace, fault_sets: list, scenarios: list, meth
                 held = "rules held" if trial["checks_ok"] else "BROKE " + ", ".join(trial["broken_rules"])
                 stop = f", at rest {trial['stop_s']:.2f} s after the onset" if math.isfinite(trial["stop_s"]) else ""
                 progress.done(f"{sum(t['checks_ok'] for t in trials)}/{len(trials)} held",
-                              f"[{label}] {held}{stop}; {outcome_line(_Outcome(trial))}")
+                              f"[{label}] {held}{stop}; {outcome_line(SimpleNamespace(**trial))}")
             progress.close()
     except (NodeDied, GraphError) as exc:
         print(f"usscan evaluate: {exc}", file=sys.stderr)
@@ -303,10 +304,3 @@ def run_faults(args: argparse.Namespace, fault_sets: list, scenarios: list, meth
     print(table)
     print(f"{len(trials)} fault trials in {settings['wall_s'] / 60:.1f} min; results {results}, table {out / 'faults.md'}")
     return code
-
-
-class _Outcome:
-    """A trial dict seen as the `ScanOutcome` fields `scan_cmd.outcome_line` reads."""
-
-    def __init__(self, trial: dict) -> None:
-        self.__dict__.update(trial)

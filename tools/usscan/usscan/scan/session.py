@@ -372,10 +372,7 @@ class ScanSession:
         record.force_setpoint_n = float(self.controller.get("force_setpoint_n", "nan"))
         c.wait(lambda: self._truth_after(end_s - 1e-6) is not None, "the ground truth of the final image", t)
         record.seroma_probe_m, record.visible = self._truth_after(end_s - 1e-6)
-        record.wall_s = time.monotonic() - wall0
-        self._record = None
-        self.last_record = record
-        return judge(scenario, method, record, index)
+        return self._finish(record, index, scenario, method, wall0)
 
     def _ended(self, record: ScanRecord, reason: str, index: int, scenario: str, method: str,
                wall0: float) -> ScanOutcome:
@@ -386,6 +383,10 @@ class ScanSession:
         truth = self._truth_after(record.end_s - 1.0)
         if truth is not None:
             record.seroma_probe_m, record.visible = truth
+        return self._finish(record, index, scenario, method, wall0)
+
+    def _finish(self, record: ScanRecord, index: int, scenario: str, method: str, wall0: float) -> ScanOutcome:
+        """Close the trial's record (its wall time; the last record from now on) and judge it."""
         record.wall_s = time.monotonic() - wall0
         self._record = None
         self.last_record = record
