@@ -30,8 +30,8 @@ EXPECTED: dict[str, tuple[str, ...] | None] = {
     "kill-segmentation": ("stale",), "kill-confidence": ("stale",), "nan-features": ("stale",),
     "restart-segmentation": None, "restart-confidence": None,  # it may recover (or fail stale if it comes late)
     "kill-navigator": ("node_died:navigator",), "restart-navigator": ("node_restarted:navigator",),
-    # the silent controller fails the scan 1 s after its last status; had the seroma been out of sight
-    # since 1 s before, the lost rule says so first (the graph runs free: either may come first)
+    # the silent controller fails the scan 2 s after its last status; had the seroma been out of sight
+    # since before, the lost rule says so first (the graph runs free: either may come first)
     "kill-admittance": ("fault", "lost"), "restart-admittance": ("fault", "lost"),
     "kill-sim": ("node_died:sim",), "restart-sim": ("node_restarted:sim",),
     "push:30": ("fault",),
