@@ -70,9 +70,15 @@ def paired(baseline: np.ndarray, other: np.ndarray) -> dict[str, Any]:
     }
 
 
+SAME_WITHIN_PCT = 0.1  # a 95 % interval inside +-0.1 % reads "the same" (e.g. BMA settled on one model)
+
+
 def verdict(result: dict[str, Any], better: str, worse: str) -> str:
-    """A short sentence: which is lower and whether the 95 % interval excludes no difference."""
+    """A short sentence: which is lower and whether the 95 % interval excludes no difference
+    (``better`` names the method that is lower when the difference is positive)."""
     low, high = result["improvement_ci95_pct"]
+    if max(abs(low), abs(high)) < SAME_WITHIN_PCT:
+        return f"the same to within {SAME_WITHIN_PCT:g} % (95 % CI {low:+.2f} to {high:+.2f} %)"
     if not result["significant"]:
         return f"no clear difference ({result['improvement_pct']:+.1f} %, 95 % CI {low:+.1f} to {high:+.1f} %)"
     who = better if result["difference"] > 0 else worse

@@ -103,8 +103,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--regime-parts", default="headline,misspecification,few_demos,image_features",
                         help="with --regimes: the parts to run, comma-separated (default all)")
     parser.add_argument("--workers", type=int, default=2, help="with --regimes: worker processes (default 2)")
-    parser.add_argument("--image-seeds", type=int, default=2,
-                        help="with --regimes: seeds of the rendered-image part (default 2, from --seed)")
+    parser.add_argument("--image-seeds", type=int, default=5,
+                        help="with --regimes: seeds of the rendered-image part (default 5, from --seed)")
 
 
 def _check(args: argparse.Namespace) -> tuple[np.ndarray, tuple[str, ...]]:

@@ -76,7 +76,7 @@ class RegimeConfig:
     few_sizes: tuple[int, ...] = FEW_SIZES
     mis_n_basis: tuple[int, ...] = MIS_N_BASIS
     mis_widths: tuple[float, ...] = MIS_WIDTHS
-    image_seeds: tuple[int, ...] = (0, 1)
+    image_seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     image_train: int = 50
     image_test: int = 20
     dual: DualParams | None = None

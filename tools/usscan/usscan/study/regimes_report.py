@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from .misspecification import CELL_METHODS
-from .paired import LOW_FRACTION_MAX, low_fraction_mean, paired, verdict
+from .paired import LOW_FRACTION_MAX, SAME_WITHIN_PCT, low_fraction_mean, paired, verdict
 
 LABELS = {"ipromp": "iProMP", "interval": "interval (alpha law)", "bma": "BMA", "dual": "dual-width",
           "upper": "upper alone", "lower": "lower alone"}
@@ -120,11 +120,18 @@ def _misspecification_summary(cells: list[dict[str, Any]]) -> dict[str, Any]:
                      "no_clear_difference": sum(not r["significant"] for r in results),
                      "improvement_pct_min": min(imp) if imp else None, "improvement_pct_max": max(imp) if imp else None,
                      "improvement_pct_median": _r(np.median(imp), 2) if imp else None}
+    for key in ("interval_vs_bma", "interval_vs_dual"):
+        results = [c["comparisons"][key] for c in cells if key in c["comparisons"]]
+        out[key] = {"second_lower": sum(r["significant"] and r["difference"] > 0 for r in results),
+                    "second_higher": sum(r["significant"] and r["difference"] < 0 for r in results),
+                    "no_clear_difference": sum(not r["significant"] for r in results)}
     bad = [c for c in cells if c.get("ipromp_cost_vs_selected_pct", 0.0) >= 5.0 and "ipromp_vs_interval" in c["comparisons"]]
     out["cells_ipromp_5pct_worse_than_selected"] = len(bad)
     if bad:
-        out["interval_improvement_pct_in_those"] = _r(np.mean([c["comparisons"]["ipromp_vs_interval"]["improvement_pct"]
-                                                               for c in bad]), 2)
+        for name in ("interval", "bma", "dual"):
+            values = [c["comparisons"][f"ipromp_vs_{name}"]["improvement_pct"] for c in bad
+                      if f"ipromp_vs_{name}" in c["comparisons"]]
+            out[f"{name}_improvement_pct_in_those"] = _r(np.mean(values), 2) if values else None
         out["interval_better_than_selected_ipromp_in_those"] = sum(
             c["interval_vs_selected_ipromp"]["significant"] and c["interval_vs_selected_ipromp"]["difference"] > 0
             for c in bad if "interval_vs_selected_ipromp" in c)
@@ -216,8 +223,14 @@ def _answer(doc: dict[str, Any]) -> list[str]:
         if s.get("cells_ipromp_5pct_worse_than_selected"):
             lines.append(f"In the {s['cells_ipromp_5pct_worse_than_selected']} cells where the fixed iProMP is >= 5 % "
                          f"worse than the selected one, the interval model improves on it by "
-                         f"{s['interval_improvement_pct_in_those']:+.1f} % on average and beats the selected iProMP in "
-                         f"{s['interval_better_than_selected_ipromp_in_those']} of them.")
+                         f"{s['interval_improvement_pct_in_those']:+.1f} % on average (BMA "
+                         f"{s['bma_improvement_pct_in_those']:+.1f} %, dual-width {s['dual_improvement_pct_in_those']:+.1f} %) "
+                         f"and beats the selected iProMP in {s['interval_better_than_selected_ipromp_in_those']} of them.")
+        lines.append(f"Over the grid, BMA is lower than the fixed iProMP in {s['bma']['better']} cells, higher in "
+                     f"{s['bma']['worse']}; the dual-width model lower in {s['dual']['better']}, higher in "
+                     f"{s['dual']['worse']}. Against the alpha law: BMA lower in {s['interval_vs_bma']['second_lower']} "
+                     f"cells, higher in {s['interval_vs_bma']['second_higher']}; dual-width lower in "
+                     f"{s['interval_vs_dual']['second_lower']}, higher in {s['interval_vs_dual']['second_higher']}.")
     for row in doc.get("few_demos", {}).get("rows", []):
         c = row["true_phase"]["comparisons"]["ipromp_vs_interval"]
         lines.append(f"{row['train_demos']} demonstrations, both re-selected: " + verdict(c, "interval", "iProMP") + ".")
@@ -230,14 +243,12 @@ def _answer(doc: dict[str, Any]) -> list[str]:
                          + verdict(moment["ipromp"], "with the moment", "without it") + ".")
     if "beyond_paper" in doc:
         for phase, b in doc["beyond_paper"].items():
-            lines.append(f"Beyond the paper ({phase.replace('_', ' ')}): best {LABELS[b['best']]}, then "
-                         f"{LABELS[b['runner_up']]}: " + verdict(b["best_vs_runner_up"], *_names(b)) + ".")
+            comp = doc["headline"][phase]["comparisons"]
+            lines.append(f"Beyond the paper, headline set-up, {phase.replace('_', ' ')}: BMA vs the alpha law: "
+                         + verdict(comp["interval_vs_bma"], "BMA", "the alpha law") + "; dual-width vs the alpha law: "
+                         + verdict(comp["interval_vs_dual"], "dual-width", "the alpha law") + "; ranking "
+                         + ", ".join(LABELS[m] for m in b["ranking"]) + ".")
     return lines
-
-
-def _names(best: dict[str, Any]) -> tuple[str, str]:
-    a, b = best["pair"].split("_vs_")
-    return LABELS[b], LABELS[a]
 
 
 def build_document(config, results: dict[str, Any], seconds: dict[str, float], runtime_s: float, workers: int,
@@ -280,7 +291,7 @@ def write_json(path: Path, doc: dict[str, Any]) -> None:
 
 def _pct(c: dict[str, Any]) -> str:
     low, high = c["improvement_ci95_pct"]
-    mark = "**" if c["significant"] else ""
+    mark = "**" if c["significant"] and max(abs(low), abs(high)) >= SAME_WITHIN_PCT else ""
     return f"{mark}{c['improvement_pct']:+.1f} %{mark} [{low:+.1f}, {high:+.1f}]"
 
 
@@ -301,7 +312,7 @@ def markdown(doc: dict[str, Any]) -> str:
              f"Generated by `scripts/usscan study --regimes` in {doc['runtime_s']['total']:.0f} s "
              f"({doc['runtime_s']['workers']} worker processes). Statistic: {conf['summary_statistic']}. "
              "\"improvement\" = 100 (iProMP − method) / iProMP: positive means the method is lower (better); "
-             "bold when the 95 % interval excludes zero. See docs/study-regimes.md.", "", "## Plain answer", ""]
+             f"bold when the 95 % interval excludes zero (and is not inside ±{SAME_WITHIN_PCT:g} %). See docs/study-regimes.md.", "", "## Plain answer", ""]
     lines += [f"- {a}" for a in doc["answer"]] + [""]
     if "headline" in doc:
         h = doc["headline"]
