@@ -19,13 +19,13 @@ from __future__ import annotations
 import numpy as np
 
 from us_promp_core import IProMP, default_width
+from us_promp_core.selection import replay_alpha
 
 from .bma import bma_average, bma_weights
 from .dual_width import dual_width_class
 from .params import IProMPParams
 from .regime_data import ROBOT_NAMES, RegimeSet, Scaler
 from .regime_eval import Scores, SingleRun, blend, single_run
-from us_promp_core.selection import replay_alpha
 
 CELL_METHODS = ("ipromp", "interval", "bma", "dual", "upper", "lower")
 BRACKET = 2.0  # upper = BRACKET * w, lower = w / BRACKET

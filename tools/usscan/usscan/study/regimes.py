@@ -14,7 +14,7 @@ test 3000 + s / 4000 + s, as `pipeline`), every comparison paired on the same te
   re-selected by cross-validation on each training set (`reselect`); true and estimated phase;
 - ``image_features``: features from rendered images through the committed U-Net plus the
   confidence moment (`image_features`), rendered at the 10 Hz observation rate for training and
-  test, on fewer seeds (``--image-seeds``), models re-selected on the rendered training set; true
+  test, on ``--image-seeds`` seeds (default all 5), models re-selected on the rendered training set; true
   and estimated phase; the same without the confidence moment (its own selection);
 - ``phase``: every regime above that has both phases, side by side (no extra run).
 
@@ -32,7 +32,6 @@ import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
-from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
