@@ -15,7 +15,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 ISOLATED = str(ROOT / "scripts" / "isolated")
-WAIT_S = 180.0  # generous upper bound for a node to come up on a heavily loaded machine (> 60 s seen at 6x oversubscription)
+WAIT_S = 180.0  # generous upper bound for a node to come up on a heavily oversubscribed machine
 
 pytestmark = [pytest.mark.ros, pytest.mark.skipif(shutil.which("unshare") is None or shutil.which("nsenter") is None,
                                                   reason="needs util-linux unshare and nsenter")]

@@ -17,7 +17,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 
 T = TypeVar("T")
-WAIT_S = 180.0  # upper bound for discovery and a first answer on a 2-core machine 6x oversubscribed (a node start took > 60 s there)
+WAIT_S = 180.0  # upper bound for discovery and a first answer, with margin for a 2-core machine 6x oversubscribed
 POLL_S = 0.01
 
 
