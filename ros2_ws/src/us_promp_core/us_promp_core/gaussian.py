@@ -171,6 +171,12 @@ def prefix_posteriors(
     Raises:
         ValueError: S is not numerically positive definite.
     """
+    return _prefixes(mean, cov, psi, dims, values, noise_cov, counts)[0]
+
+
+def _prefixes(mean: np.ndarray, cov: np.ndarray, psi: np.ndarray, dims: slice | np.ndarray, values: np.ndarray,
+              noise_cov: np.ndarray, counts: np.ndarray) -> tuple[PrefixPosteriors, np.ndarray, np.ndarray]:
+    """`prefix_posteriors`, plus the whitened residual e = C^-1 (y - A mu) and the factor C it came from."""
     n_points, block = values.shape
     whitened, step, factor = _whitened_update(mean, cov, psi, dims, values, noise_cov)
     points = np.arange(n_points)
@@ -179,7 +185,7 @@ def prefix_posteriors(
     cumulative = np.cumsum(whitened * step[:, None], axis=0)
     rows = np.asarray(counts, dtype=int) * block - 1
     means = np.where((rows >= 0)[:, None], mean + cumulative[np.maximum(rows, 0)], mean)
-    return PrefixPosteriors(onestep=onestep, means=means)
+    return PrefixPosteriors(onestep=onestep, means=means), step, factor
 
 
 def block_log_likelihood(
@@ -253,14 +259,8 @@ def prefix_log_evidence(
     Raises:
         ValueError: S is not numerically positive definite.
     """
-    n_points, block = values.shape
-    whitened, step, factor = _whitened_update(mean, cov, psi, dims, values, noise_cov)
-    points = np.arange(n_points)
-    own = factor.reshape(n_points, block, n_points, block)[points, :, points, :]  # (k, b, b)
-    onestep = values - np.einsum("kij,kj->ki", own, step.reshape(n_points, block))
-    cumulative = np.cumsum(whitened * step[:, None], axis=0)
-    rows = np.asarray(counts, dtype=int) * block - 1
-    means = np.where((rows >= 0)[:, None], mean + cumulative[np.maximum(rows, 0)], mean)
+    posteriors, step, factor = _prefixes(mean, cov, psi, dims, values, noise_cov, counts)
+    block = values.shape[1]
     terms = step**2 + 2.0 * np.log(np.diag(factor)) + np.log(2.0 * np.pi)
     evidence = np.concatenate([[0.0], -0.5 * np.cumsum(terms)])[np.asarray(counts, dtype=int) * block]
-    return PrefixPosteriors(onestep=onestep, means=means), evidence
+    return posteriors, evidence
