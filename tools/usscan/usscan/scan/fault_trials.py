@@ -51,6 +51,12 @@ def fault_graph_specs(scenario_file: Path, real_time_factor: float = FAULT_REAL_
     return [*specs, NodeSpec("us_sim_bridge", "fault_relay", name=RELAY, parameters={"use_sim_time": False})]
 
 
+#: a restarted node must be ready within this (wall s), else it is restarted again, at most
+#: RESTART_ATTEMPTS times in all: once in CI a restarted controller never received /clock and never ran
+RESTART_READY_S = 60.0
+RESTART_ATTEMPTS = 3
+
+
 class FaultInjector:
     """Injects one fault set into the next scan of ``session`` (module docstring).
 
@@ -134,10 +140,20 @@ class FaultInjector:
         """
         s, c = self.session, self.session.client
         if self.killed:
-            if SPEC_LABELS[self.killed] in self.graph.killed:
-                self.graph.restart(SPEC_LABELS[self.killed])
-            s.forget(sim=self.killed == "sim")
-            s.wait_ready()
+            label = SPEC_LABELS[self.killed]
+            if label in self.graph.killed:
+                self.graph.restart(label)
+            for attempt in range(1, RESTART_ATTEMPTS + 1):
+                s.forget(sim=self.killed == "sim")
+                try:
+                    s.wait_ready(RESTART_READY_S)
+                    break
+                except GraphError as exc:  # once seen: a restarted controller that never got /clock (DDS)
+                    if attempt == RESTART_ATTEMPTS:
+                        raise
+                    print(f"fault injector: {label} restarted but not ready ({exc}); restarting it again",
+                          flush=True)
+                    self.graph.restart(label)
         c.set_parameters(f"/{RELAY}", RELAY_OFF, SERVICE_TIMEOUT_S)
         c.set_parameters("/sim", SIM_OFF, SERVICE_TIMEOUT_S)
         return not self.graph.poll()
