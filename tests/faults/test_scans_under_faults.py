@@ -32,9 +32,9 @@ EXPECTED: dict[str, tuple[str, ...] | None] = {
     "kill-navigator": ("node_died:navigator",), "restart-navigator": ("node_restarted:navigator",),
     # the silent controller fails the scan 2 s after its last status; had the seroma been out of sight
     # since before, the lost rule says so first (the graph runs free: either may come first)
-    # a controller restarted within the silence limit comes back in hold, and the navigator, hearing it
-    # again, waits for it until its timeout (seen once): a reported failure, though a slow one
-    "kill-admittance": ("fault", "lost"), "restart-admittance": ("fault", "lost", "timeout"),
+    # a controller restarted within the silence limit comes back in hold: the navigator fails the scan
+    # as soon as it hears it (it left tracking mid-scan)
+    "kill-admittance": ("fault", "lost"), "restart-admittance": ("fault", "lost"),
     "kill-sim": ("node_died:sim",), "restart-sim": ("node_restarted:sim",),
     "push:30": ("fault",),
     "drop:0.5": None, "drop:0.9": None, "delay:0.5": None, "garbage-mask": None, "ft-noise:1": None,

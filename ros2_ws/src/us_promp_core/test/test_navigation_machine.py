@@ -223,3 +223,26 @@ def test_a_silent_controller_fails_the_scan_as_a_fault():
         out = feed(machine, t, pose)
     assert out.state is ScanState.FAILED and out.reason is FailReason.FAULT and "silent" in out.detail
     assert t == pytest.approx(2.06 + 0.55, abs=0.06)
+
+
+def test_a_controller_that_leaves_tracking_mid_scan_fails_the_scan_as_a_fault():
+    machine, pose = started()
+    machine.observe_fault("none", 0.07, "hold")  # the switch to tracking has not taken effect yet: fine
+    assert feed(machine, 0.08, pose).state is ScanState.SCANNING
+    machine.observe_fault("none", 0.09, "tracking")
+    assert feed(machine, 0.1, pose).state is ScanState.SCANNING
+    machine.observe_fault("none", 0.2, "hold")  # a restarted controller comes back in its start mode
+    out = feed(machine, 0.21, pose)
+    assert out.state is ScanState.FAILED and out.reason is FailReason.FAULT
+    assert "left tracking" in out.detail and "hold" in out.detail
+
+
+def test_the_tracking_rule_starts_afresh_with_each_scan():
+    machine, pose = started()
+    machine.observe_fault("none", 0.07, "tracking")
+    machine.centred = True
+    assert feed(machine, 0.1, pose).state is ScanState.CENTRED
+    machine.observe_fault("none", 0.2, "hold")  # the navigator put it in hold at the end
+    machine.centred = False
+    assert machine.start(0.3) is None
+    assert feed(machine, 0.31, pose).state is ScanState.SCANNING  # not yet tracking again: no fault

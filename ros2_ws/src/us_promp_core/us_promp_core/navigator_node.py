@@ -8,7 +8,7 @@ controller's mode and republishes the target often enough for the controller's w
 Subscribes: ``/us/features`` (std_msgs/Float32MultiArray, labelled area_m2, centroid_lateral_m,
 centroid_depth_m, visible), ``/us/confidence_moment`` (labelled moment, moment_normalised,
 mean_confidence and, when present, uncoupled_left, uncoupled_right), ``/probe/pose`` (geometry_msgs/PoseStamped, ``world``, newest only),
-``/scan/status`` (the controller's fault, by ``controller_status_name``), ``/us/mask`` (only its
+``/scan/status`` (the controller's fault and mode, by ``controller_status_name``), ``/us/mask`` (only its
 header: the stamp of the image the next features come from: their age for the staleness rule, and the latency).
 Publishes: ``/scan/target_pose`` (geometry_msgs/PoseStamped, ``world``) at each new image and every
 ``1 / publish_rate_hz`` s of the node clock (sim time in simulation) while the core has a target;
@@ -349,7 +349,7 @@ class NavigatorNode(Node):
         if msg.name != self.parameters.values["controller_status_name"]:
             return
         values = {kv.key: kv.value for kv in msg.values}
-        self.core.observe_fault(values.get("fault", "none"), self._now())
+        self.core.observe_fault(values.get("fault", "none"), self._now(), values.get("mode"))
 
     # ------------------------------------------------------------------ services
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

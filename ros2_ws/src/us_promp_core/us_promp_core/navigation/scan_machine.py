@@ -25,12 +25,14 @@ go (`ScanMachine._plan`); the machine around it applies the rules that hold for 
 - *safety*: the target moves at most ``max_speed_mps`` / ``max_angular_speed_radps`` per second
   and stays within ``max_lead_m`` of the probe in the probe's x-y plane (the beam axis is force
   regulated by the controller); a controller fault, a controller silent for ``controller_timeout_s``
-  (no /scan/status: a dead controller, failed: fault), ``timeout_s`` of scanning, or the seroma
+  (no /scan/status: a dead controller, failed: fault), a controller that leaves ``tracking`` after
+  it had reported it in this scan (restarted: it comes back in its start mode; fault),
+  ``timeout_s`` of scanning, or the seroma
   out of sight for ``lost_s`` end the scan as failed.
 
 Inputs (all times on one clock, s; the node uses the ROS clock, sim time in simulation): the
 newest `Features` (/us/features), `Confidence` (/us/confidence_moment), `ProbeState`
-(/probe/pose, world) and the controller's fault (/scan/status). Output per `step`:
+(/probe/pose, world) and the controller's fault and mode (/scan/status). Output per `step`:
 `NavigatorOutput` (target pose in world, the predicted probe path in world, alpha, state, reason,
 diagnostics). The node republishes the last target at >= 10 Hz (the admittance watchdog).
 """
@@ -48,6 +50,8 @@ from us_common.geometry import Pose
 
 from .dims import pose_array
 from .quality import Quality, QualityConfig, QualityGate, Verdict
+
+TRACKING = "tracking"  # the controller's mode while it follows the navigator's targets
 
 
 class ScanState(str, enum.Enum):
@@ -226,6 +230,7 @@ class ScanMachine(abc.ABC):
         self._probe: ProbeState | None = None
         self._fault = ""
         self._controller_s: float | None = None  # when the controller's status last came (s)
+        self._controller_mode: str | None = None  # the mode its newest status named (None: not told)
         self._reset_scan()
         self.state = ScanState.IDLE
 
@@ -235,6 +240,7 @@ class ScanMachine(abc.ABC):
         self.detail = ""
         self._start_s = 0.0
         self._last_step_s: float | None = None
+        self._tracked = False  # the controller has reported tracking since this scan started
         self._target: Pose | None = None
         self._last_plan: Plan | None = None
         self._used_stamp: float | None = None
@@ -258,12 +264,17 @@ class ScanMachine(abc.ABC):
         """The newest /probe/pose (world)."""
         self._probe = probe
 
-    def observe_fault(self, fault: str, now: float | None = None) -> None:
+    def observe_fault(self, fault: str, now: float | None = None, mode: str | None = None) -> None:
         """The controller's latched fault ('' or 'none': no fault), from its status that came at ``now``
-        (s; given, the controller-silence rule counts from the last one)."""
+        (s; given, the controller-silence rule counts from the last one) naming its ``mode`` (given, a
+        scan fails once the controller leaves ``tracking`` after it had reported it: restarted, or
+        switched by someone else)."""
         self._fault = "" if fault in ("", "none") else fault
         if now is not None:
             self._controller_s = float(now)
+        if mode is not None:
+            self._controller_mode = mode
+            self._tracked |= self.state is ScanState.SCANNING and mode == TRACKING
 
     # ------------------------------------------------------------------ commands
     def start(self, now: float) -> str | None:
@@ -324,6 +335,10 @@ class ScanMachine(abc.ABC):
         silent = now - max(self._start_s, self._controller_s) if self._controller_s is not None else 0.0
         if silent > self.machine_config.controller_timeout_s:
             self._finish(ScanState.FAILED, FailReason.FAULT, f"the controller is silent (no status for {silent:.2f} s)")
+            return
+        if self._tracked and self._controller_mode != TRACKING:
+            self._finish(ScanState.FAILED, FailReason.FAULT,
+                         f"the controller left tracking mid-scan (mode {self._controller_mode})")
             return
         if now - self._start_s > self.machine_config.timeout_s:
             self._finish(ScanState.FAILED, FailReason.TIMEOUT, f"not centred within {self.machine_config.timeout_s} s")
