@@ -209,3 +209,40 @@ def test_node_with_two_worker_processes_publishes_exact_maps_in_stamp_order(tmp_
     for sec, msg in probe.maps.items():
         assert np.abs(map_of(msg) - confidence_map(stream[sec - 100])).max() <= 1e-6
     assert "workers" in (tmp_path / "confidence_node.log").read_text()
+
+
+@pytest.mark.ros
+def test_node_capped_at_10_hz_maps_every_third_frame_of_30_and_reports_each_done(tmp_path, frames, monkeypatch) -> None:
+    from std_msgs.msg import Header
+
+    from us_common.ros import frame_done
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(20 + (os.getpid() + 20) % 80))
+    spec = NodeSpec("us_perception", "confidence_node", params_files=["config/confidence.yaml"],
+                    parameters={"max_rate_hz": 10.0, "lockstep": True})
+    with Graph([spec], tmp_path) as graph:
+        probe = ConfidenceProbe()
+        probe.record(Header, frame_done.TOPIC, frame_done.QOS, key="done")
+        stamp_ns = [50_000_000_000 + round(k * 1e9 / 30) for k in range(9)]
+        try:
+            probe.wait_for(lambda: probe.pub.get_subscription_count() > 0, "the node's /us/image subscription")
+            for k, ns in enumerate(stamp_ns):
+                msg = frame_msg(frames[k % len(frames)], sec=ns // 1_000_000_000)
+                msg.header.stamp.nanosec = ns % 1_000_000_000
+                done = lambda: any(d.stamp.sec * 1_000_000_000 + d.stamp.nanosec == ns  # noqa: E731
+                                   for d in probe.messages("done"))
+
+                def answered(msg=msg, done=done) -> bool:
+                    probe.pub.publish(msg)
+                    try:
+                        return probe.wait_for(done, "its /sim/frame_done", timeout_s=1.0)
+                    except AssertionError:
+                        return False
+
+                wait_for(answered, f"/sim/frame_done for frame {k}", WAIT_S)
+            graph.check()
+        finally:
+            probe.close()
+    mapped = sorted(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in probe.messages("maps"))
+    assert mapped == stamp_ns[::3]
+    assert all(d.frame_id == "confidence" for d in probe.messages("done"))

@@ -19,7 +19,8 @@ LOCKSTEP_TIMEOUT_S = 5.0
 
 def robot_graph_specs(scenario_file: Path, real_time_factor: float,
                       frame_consumers: tuple[str, ...] | None = None,
-                      reset_clock_grid_s: float = 0.0, hand: bool = False) -> list[NodeSpec]:
+                      reset_clock_grid_s: float = 0.0, hand: bool = False,
+                      confidence_rate_hz: float = 0.0) -> list[NodeSpec]:
     """sim_node (on the scenario file's first placement), segmentation, confidence and admittance.
 
     Args:
@@ -32,6 +33,7 @@ def robot_graph_specs(scenario_file: Path, real_time_factor: float,
             each placement's end).
         hand: with the lockstep, the sim also waits for the clinician's hand after each state sample
             (``lockstep.hand``; the clinician runs with ``lockstep: true``).
+        confidence_rate_hz: the confidence node's ``max_rate_hz`` (0: it maps every frame).
 
     Returns:
         The node specs, in start order.
@@ -47,7 +49,8 @@ def robot_graph_specs(scenario_file: Path, real_time_factor: float,
         NodeSpec("us_perception", "segmentation_node", params_files=["config/segmentation.yaml"],
                  parameters={"lockstep": True} if lockstep else {}, nice=PERCEPTION_NICE),
         NodeSpec("us_perception", "confidence_node", params_files=["config/confidence.yaml"],
-                 parameters={"lockstep": True} if lockstep else {}, nice=PERCEPTION_NICE),
+                 parameters={"max_rate_hz": confidence_rate_hz, **({"lockstep": True} if lockstep else {})},
+                 nice=PERCEPTION_NICE),
         NodeSpec("us_admittance", "admittance_node", params_files=["config/admittance.yaml"],
                  # lockstep: its clock is the state samples' stamps, so it needs no /clock (250 callbacks/s less)
                  parameters={"lockstep": True, "use_sim_time": False} if lockstep else {}),

@@ -17,15 +17,18 @@ A thin rclpy wrapper around `us_perception.confidence.stream.ConfidenceStream` a
   already published is dropped, so /us/confidence stamps only increase;
 - a bad frame (wrong encoding, step or data size, empty or too small, NaN / inf in a 32FC1 image)
   is dropped with a throttled error; the node keeps running;
-- with ``lockstep: true``, ``/sim/frame_done`` after each frame's moment (and after a dropped bad
-  frame: `us_common.ros.frame_done`).
+- with ``max_rate_hz`` > 0, at most that many frames per second of the images' stamp time are
+  mapped (`us_perception.frame_rate`: every third frame of a 30 Hz stream at 10 Hz); the others are
+  skipped unread, and /us/confidence_moment keeps its last value until the next mapped frame;
+- with ``lockstep: true``, ``/sim/frame_done`` after each frame's moment (and at once after a
+  skipped or a dropped bad frame: `us_common.ros.frame_done`).
 
 Parameters (config/confidence.yaml, `us_perception.confidence.stream.SPECS`): ``alpha``, ``beta``,
 ``gamma`` (Karamalis random walk), ``mode`` (``fast``: state kept between frames; ``exact``:
 stateless reference computation), ``downsample`` (fast mode only; 1 = exact resolution),
 ``solver`` (fast mode: ``auto``, ``grid`` or ``cholmod``, see us_perception.confidence.mapper),
 ``threads`` (fast mode, grid solver: cores one frame's solve uses, 1 or 2), ``workers``
-(read-only: fixed at start-up), ``lockstep`` (read-only).
+(read-only: fixed at start-up), ``max_rate_hz`` (0: every frame), ``lockstep`` (read-only).
 """
 
 from __future__ import annotations
@@ -41,15 +44,19 @@ from std_msgs.msg import Float32MultiArray
 from us_common.ros import qos
 from us_common.ros.conversions import image_from_msg, image_msg, labelled_array, stamp_key
 from us_common.ros.node_main import node_main, quiet_shutdown
+from us_common.parameters import ParameterSpec
 from us_common.ros.frame_done import LOCKSTEP_SPEC, FrameDone
 from us_common.ros.parameters import NodeParameters
 
 from .confidence.stream import SPECS, ConfidenceStream, MapperSettings
 from .confidence_moment import MOMENT_ORDER, confidence_moment
 from .contact import CONTACT_ORDER, ContactExtent, image_contact
+from .frame_rate import FrameRateCap
 
 NODE_NAME = "confidence"
-NODE_SPECS = (*SPECS, LOCKSTEP_SPEC)  # the mapper's settings and the lockstep report
+RATE_SPEC = ParameterSpec("max_rate_hz", 0.0, "map at most this many frames per second of image stamp time, "
+                          "skipping the others (0 = every frame)", "Hz", 0.0, 1000.0, dynamic=True)
+NODE_SPECS = (*SPECS, RATE_SPEC, LOCKSTEP_SPEC)  # the mapper's settings, the rate cap and the lockstep report
 ERROR_THROTTLE_S = 2.0
 
 
@@ -72,6 +79,7 @@ class ConfidenceNode(Node):
         self.parameters = NodeParameters(self, NODE_SPECS, validate=_check_settings, apply=self._apply)
         settings = MapperSettings.from_values(self.parameters.values)
         self._dropped = 0
+        self._rate = FrameRateCap(self.parameters.values["max_rate_hz"])
         self._conf_pub = self.create_publisher(Image, "/us/confidence", qos.SENSOR)
         self._moment_pub = self.create_publisher(Float32MultiArray, "/us/confidence_moment", qos.RELIABLE)
         self._done = FrameDone(self, self.parameters.values["lockstep"])
@@ -80,11 +88,18 @@ class ConfidenceNode(Node):
         self.get_logger().info(f"confidence map of /us/image: {settings}")
 
     def _apply(self, changes: dict[str, Any]) -> None:
+        self._rate.max_rate_hz = self.parameters.values["max_rate_hz"]
+        if set(changes) <= {"max_rate_hz"}:
+            self.get_logger().info(f"max_rate_hz -> {self._rate.max_rate_hz:g}")
+            return
         settings = MapperSettings.from_values(self.parameters.values)
         self.stream.reconfigure(settings)  # validated in the on-set callback
         self.get_logger().info(f"confidence map settings: {settings}")
 
     def _on_image(self, msg: Image) -> None:
+        if not self._rate.take(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9):
+            self._done.publish(msg.header.stamp)
+            return
         try:
             image = image_from_msg(msg)
             contact = image_contact(image)

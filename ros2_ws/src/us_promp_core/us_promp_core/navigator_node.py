@@ -315,9 +315,10 @@ class NavigatorNode(Node):
             self.core.observe_probe(probe)
         f, c = self._pending_features, self._pending_confidence
         self._pending_features = self._pending_confidence = None  # an image without new ones keeps the old stamps
-        if f is None or c is None:  # a frame perception dropped, or its answer overtaken by its done
-            self._error(f"lockstep: decided on the image at {now:.3f} s without new "
-                        f"{'features' if f is None else 'confidence moment'}")
+        if f is None:  # a frame segmentation dropped, or its answer overtaken by its done
+            self._error(f"lockstep: decided on the image at {now:.3f} s without new features")
+        # no new moment is normal (a confidence node capped below the image rate, `max_rate_hz`): the
+        # last one keeps its image's time, and the quality gate's 0.2 s staleness rule judges its age
         if f is not None:
             self.core.observe_features(replace(f, stamp_s=now))
         if c is not None:

@@ -31,6 +31,10 @@ REAL_TIME_FACTOR = 3.0  # the lockstep's cap; this machine's graph answers at ab
 # difference in the graph rounds, do not depend on what ran before it
 RESET_CLOCK_GRID_S = 1000.0
 NAVIGATOR = "navigator"
+#: the confidence map's rate in a scan (Hz of sim time; every third 30 Hz image): the navigator judges the
+#: image's quality and contact from it, which changes over tenths of a second; the map is the graph's
+#: costliest step (57 ms a frame), and demonstrations keep it at every frame
+CONFIDENCE_RATE_HZ = 10.0
 
 
 def model_path(models_dir: Path | None, method: str) -> str:
@@ -80,7 +84,8 @@ def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR,
     """
     return [
         *robot_graph_specs(scenario_file, real_time_factor, frame_consumers=(NAVIGATOR,) if lockstep else None,
-                           reset_clock_grid_s=RESET_CLOCK_GRID_S if lockstep else 0.0),
+                           reset_clock_grid_s=RESET_CLOCK_GRID_S if lockstep else 0.0,
+                           confidence_rate_hz=CONFIDENCE_RATE_HZ),
         NodeSpec("us_promp_core", "promp_navigator", name=NAVIGATOR, params_files=["config/navigator.yaml"],
                  parameters={"lockstep": lockstep}),
     ]
