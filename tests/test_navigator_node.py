@@ -224,12 +224,22 @@ def test_lockstep_decides_once_per_complete_image_on_the_pose_of_its_time():
         assert len(sent["done"]) == 2
         # an image stamped far after the node's clock (a broken source) is refused: it would hold back
         # every later decision until the clock got there
-        future_ns = node.get_clock().now().nanoseconds + 10**15
+        future_ns = image_ns + 10**10  # 10 s after the newest pose (the node's clock in the lockstep)
         image(future_ns)
         assert len(sent["done"]) == 2
         pose(image_ns + 40_000_000, 0.004)
-        image(image_ns + 33_333_333)
+        image_ns += 33_333_333
+        image(image_ns)
         assert len(sent["done"]) == 3
+        # no image for 0.1 s of pose time (a broken perception): the core steps on the poses alone,
+        # every 1 / publish_rate_hz (20 Hz) of pose time, so the staleness rules run on sim time
+        before = len(sent["status"])
+        for k in range(1, 101):
+            pose(image_ns + k * 4_000_000, 0.004)
+        times = np.array([float(s["time_s"]) for s in sent["status"][before:]])
+        assert times[0] == pytest.approx(image_ns * 1e-9 + 0.1, abs=0.005)
+        np.testing.assert_allclose(np.diff(times), 0.05, atol=0.0045)
+        assert len(times) == 6 and len(sent["done"]) == 3  # 0.1 .. 0.4 s in steps of 52 ms (4 ms poses)
     finally:
         node.destroy_node()
         context.try_shutdown()

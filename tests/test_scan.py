@@ -60,10 +60,10 @@ def test_the_servo_scans_the_same_way_at_any_speed(workdir):
     assert (first["success"], first["reason"]) == (second["success"], second["reason"])
     # the same scan: each answer acts at the same sim time, the placement starts at the same sim time
     # with the control loop done and reset, so the decisions and the final image are the same (same
-    # machine, same libraries: equal to round-off). The path and the peak force are left out: the
-    # session computes them from the /probe/pose and /ft/wrench samples it happened to receive.
+    # machine, same libraries: equal to round-off), and so are the path and the peak force: the session
+    # takes them from every state sample (/sim/state_log, reliable), not from what it happened to receive
     assert first["duration_s"] == pytest.approx(second["duration_s"], abs=1e-9)
-    for key in ("final_lateral_mm", "final_elevation_mm"):
+    for key in ("final_lateral_mm", "final_elevation_mm", "path_length_mm", "peak_force_n"):
         assert first[key] == pytest.approx(second[key], abs=1e-6), key
 
 

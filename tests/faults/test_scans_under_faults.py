@@ -51,8 +51,7 @@ def session(tmp_path_factory):
         mp.setenv("ROS_DOMAIN_ID", str(40 + os.getpid() % 50))
         mp.setenv("US_SCAN_RUN_DIR", str(path / "graphs"))
         specs = fault_graph_specs(path / "scenarios.json")
-        with scan_graph(path / "scenarios.json", path / "logs", "faults", 1.0, lockstep=False, specs=specs,
-                        wrench_topic="/ft/wrench_raw") as s:
+        with scan_graph(path / "scenarios.json", path / "logs", "faults", 1.0, lockstep=False, specs=specs) as s:
             yield s
 
 

@@ -269,7 +269,7 @@ def run_faults(args: argparse.Namespace, fault_sets: list, scenarios: list, meth
     try:
         specs = fault_graph_specs(args.scenarios.resolve(), args.real_time_factor)
         with scan_graph(args.scenarios, args.log_dir or out / "logs", args.name, args.real_time_factor,
-                        lockstep=False, specs=specs, wrench_topic="/ft/wrench_raw") as session:
+                        lockstep=False, specs=specs) as session:
             hard_limit = session.hard_limit_n
             progress = _Progress(len(plan), args.no_progress)
             for faults, index, scenario, method in plan:

@@ -30,7 +30,10 @@ image's time) and the probe pose of the image's time (the newest at or before it
 stamped ``lockstep_latency_s`` after the image (the controller applies it then; the sim does not
 send the next image before this node is done), then ``/sim/frame_done`` for that image.
 Between images it only republishes the target when no image has come for ``STALLED_S`` (a broken
-perception: the core's staleness rules then apply), so the run depends on sim time alone.
+perception: the core's staleness rules then apply), every ``1 / publish_rate_hz`` s, so the run
+depends on sim time alone. Its clock is then the /probe/pose stamps (the state samples' time, as
+the controller's): it needs no /clock (run it with ``use_sim_time: false``, 250 callbacks a second
+fewer), and the republishing is driven by the poses, not by a timer.
 Bad messages (labels that do not match, NaN, a zero quaternion) are logged (throttled) and
 ignored; the node never dies of an input.
 """
@@ -73,7 +76,7 @@ CONTACT_LABELS = ("uncoupled_left", "uncoupled_right")  # optional: older publis
 #: parameters whose change rebuilds the core
 REBUILD = ("method", "model_path", "timeout_s", "stale_timeout_s", "controller_timeout_s")
 NEWEST_RELIABLE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-STALLED_S = 0.1  # lockstep: no image for this long (node clock) -> the timer steps the core again
+STALLED_S = 0.1  # lockstep: no image for this long (node clock) -> the core steps again without one
 FUTURE_FRAME_S = 1.0  # lockstep: a /sim/frame_done stamped this far after the node's clock is refused
 
 SPECS: tuple[ParameterSpec, ...] = (
@@ -197,6 +200,8 @@ class NavigatorNode(Node):
         self._pending_confidence: Confidence | None = None
         self._poses: deque[ProbeState] = deque(maxlen=POSE_HISTORY)  # lockstep: by stamp
         self._latency_ns = round(values["lockstep_latency_s"] * 1e9)
+        self._period_s = 1.0 / values["publish_rate_hz"]
+        self._stalled_at: float | None = None  # lockstep: when the core last stepped without an image (s)
 
         self.target_pub = self.create_publisher(PoseStamped, "/scan/target_pose", qos.RELIABLE)
         self.path_pub = self.create_publisher(Path, "/scan/predicted_path", qos.RELIABLE)
@@ -216,7 +221,8 @@ class NavigatorNode(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.tracking_client = self.create_client(Trigger, values["tracking_service"])
         self.hold_client = self.create_client(Trigger, values["hold_service"])
-        self.timer = self.create_timer(1.0 / values["publish_rate_hz"], self._on_timer)
+        if not self._lockstep:
+            self.timer = self.create_timer(self._period_s, self._on_timer)
         self.get_logger().info(f"method {self.method}" + (f", model {values['model_path']}" if self.method != "servo"
                                                           else "") +
                                f"; target at {values['publish_rate_hz']:g} Hz")
@@ -245,10 +251,17 @@ class NavigatorNode(Node):
         return tuple(model.dim_names) if model is not None else ()
 
     # ------------------------------------------------------------------ inputs
+    def _clock_s(self) -> float:
+        """The node's time (s): lockstep, the newest /probe/pose stamp (0 before the first); else the ROS clock."""
+        if self._lockstep:
+            return self._poses[-1].stamp_s if self._poses else 0.0
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _now(self) -> float:
+        """The time decisions are made at (s): lockstep, the image last decided on; else the clock."""
         if self._lockstep and self._frame_ns >= 0:
             return self._frame_ns * 1e-9
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self._clock_s()
 
     def _error(self, text: str) -> None:
         self.get_logger().error(text, throttle_duration_sec=THROTTLE_S)
@@ -288,7 +301,7 @@ class NavigatorNode(Node):
         if msg.frame_id not in self._inputs_done:
             return
         stamp_ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
-        ahead_s = (stamp_ns - self.get_clock().now().nanoseconds) * 1e-9
+        ahead_s = stamp_ns * 1e-9 - self._clock_s()
         if ahead_s > FUTURE_FRAME_S:  # kept, it would hold back every decision until the clock got there
             self._error(f"ignored /sim/frame_done from '{msg.frame_id}': stamped {ahead_s:.3g} s after the clock")
             return
@@ -343,6 +356,7 @@ class NavigatorNode(Node):
             if self._frame_ns < 0:
                 self.core.observe_probe(self._poses[-1])
             self._decide_when_posed()
+            self._step_if_stalled()
             return
         self.core.observe_probe(ProbeState(self._now(), pose))
 
@@ -405,10 +419,18 @@ class NavigatorNode(Node):
 
     # ------------------------------------------------------------------ the cycle
     def _on_timer(self) -> None:
-        clock = self.get_clock().now().nanoseconds * 1e-9
-        if self._lockstep and self._frame_ns >= 0 and clock - self._frame_ns * 1e-9 < STALLED_S:
-            return  # lockstep: the images drive every decision
-        self._cycle(clock if self._lockstep else self._now(), new_image=False)
+        self._cycle(self._now(), new_image=False)
+
+    def _step_if_stalled(self) -> None:
+        """Lockstep, at each pose: step the core without an image when none has come for ``STALLED_S``,
+        every ``1 / publish_rate_hz`` s of pose time (the images drive every other decision)."""
+        clock = self._clock_s()
+        if self._frame_ns >= 0 and clock - self._frame_ns * 1e-9 < STALLED_S:
+            return
+        if self._stalled_at is not None and 0.0 <= clock - self._stalled_at < self._period_s - 1e-9:
+            return
+        self._stalled_at = clock
+        self._cycle(clock, new_image=False)
 
     def _cycle(self, now: float, new_image: bool, image_stamp: float | None = None) -> None:
         """Step the core, publish what it decided, switch the controller to hold when a scan ends.
@@ -441,12 +463,12 @@ class NavigatorNode(Node):
         """When a target published now takes effect: lockstep, its image + the latency; else now."""
         if self._lockstep and self._frame_ns >= 0:
             return self._frame_ns + self._latency_ns
-        return self.get_clock().now().nanoseconds
+        return round(self._clock_s() * 1e9)
 
     def _publish_path(self, out: NavigatorOutput) -> None:
         path = Path()
         path.header.frame_id = "world"
-        set_stamp(path.header, self.get_clock().now().nanoseconds)
+        set_stamp(path.header, round(self._now() * 1e9))
         for row in np.asarray(out.path, dtype=float):
             pose = PoseStamped()
             pose.header = path.header

@@ -203,17 +203,20 @@ def test_run_holds_still_at_the_pause_time_and_goes_on_when_it_moves():
     world, clock = FakeWorld(), FakeClock()
     r = SimRunner(world, RunnerConfig(real_time_factor=0.0), clock=clock, sleep=clock.sleep)
     r.reset(SCENARIO)
-    r.set_pause_at(0.010)  # 5 steps
+    r.set_pause_at(0.010)  # 5 steps: it holds at the first state sample at or after it (2 steps per state)
     outputs = []
     r.run(lambda: len(clock.sleeps) >= 3, outputs.append)
-    assert world.step_count == 5 and len(outputs) == 5 and r.paused
-    assert r.scenario_time_s() == pytest.approx(0.010)
+    assert world.step_count == 6 and len(outputs) == 6 and r.paused and outputs[-1].state is not None
+    assert r.scenario_time_s() == pytest.approx(0.012)
     r.set_pause_at(0.004)  # already passed: still paused
     assert r.paused
     r.set_pause_at(-1.0)  # never: it goes on
     assert not r.paused
-    r.run(lambda: len(outputs) >= 8, outputs.append)
-    assert world.step_count == 8
+    r.run(lambda: len(outputs) >= 9, outputs.append)
+    assert world.step_count == 9
+    r.set_pause_at(0.0)  # passed, between two state samples: it holds at the next one
+    r.run(lambda: r.paused, outputs.append)
+    assert world.step_count == 10
     r.set_pause_at(0.0)
     r.reset(SCENARIO)  # a reset with pause_at 0 holds at the placement's t = 0
     assert r.paused and world.step_count == 0

@@ -23,6 +23,8 @@ Publishes (frames and QoS as in ARCHITECTURE.md):
   (geometry_msgs/PointStamped, ``probe``, stamp of the image) -- every ``1 / image_rate_hz`` s;
   /us/image_info (std_msgs/Float32MultiArray [row_spacing_m, col_spacing_m], latched) and
   /sim/scenario (std_msgs/String, the scenario's JSON object, latched, re-sent at each reset);
+  /sim/state_log (std_msgs/Float64MultiArray, `us_common.ros.state_log`): every state sample's time,
+  probe pose and F/T reading in batches, before each image and each /sim/paused (for scan clients);
   /sim/paused (std_msgs/Header, reliable; stamp = the sim time it holds still at, frame_id ``sim``):
   once each time the sim comes to hold still at ``pause_at_s`` (after a reset while paused too),
   with the lockstep only after the controller's command for the last state sample is in, so a
@@ -52,7 +54,7 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float32MultiArray, Float64MultiArray, Header, String
 from std_srvs.srv import Trigger
 
-from us_common.ros import frame_done, qos
+from us_common.ros import frame_done, qos, state_log
 from us_common.ros.conversions import fill_image, fill_pose, fill_wrench, labelled_array, set_stamp, \
     wrench_to_array
 from us_common.ros.node_main import node_main, quiet_shutdown
@@ -103,6 +105,9 @@ class SimNode(Node):
         self.info_pub = self.create_publisher(Float32MultiArray, "/us/image_info", qos.LATCHED)
         self.scenario_pub = self.create_publisher(String, "/sim/scenario", qos.LATCHED)
         self.paused_pub = self.create_publisher(Header, "/sim/paused", qos.RELIABLE)
+        self.state_log_pub = self.create_publisher(Float64MultiArray, state_log.TOPIC, state_log.QOS)
+        self._state_rows: list[np.ndarray] = []  # the samples since the last /sim/state_log
+        self._rows_lock = threading.Lock()  # the sim thread and a reset both add to them
         self.create_subscription(Float64MultiArray, "/velocity_controller/commands", self._on_command, qos.RELIABLE)
         self.create_subscription(WrenchStamped, "/sim/hand_wrench", self._on_hand_wrench, qos.RELIABLE)
         if self.lockstep is not None:
@@ -155,12 +160,26 @@ class SimNode(Node):
         set_stamp(self._pose_msg.header, ns)
         fill_pose(self._pose_msg.pose, state.probe_pose)
         self.pose_pub.publish(self._pose_msg)
+        row = np.concatenate([[ns * 1e-9], state.probe_pose.position, state.probe_pose.quaternion(), state.wrench])
+        with self._rows_lock:
+            self._state_rows.append(row)
+            full = len(self._state_rows) >= state_log.MAX_ROWS
+        if full:
+            self._flush_state_log()
+
+    def _flush_state_log(self) -> None:
+        """Publish the state samples since the last /sim/state_log (nothing when there are none)."""
+        with self._rows_lock:
+            rows, self._state_rows = self._state_rows, []
+        if rows:
+            self.state_log_pub.publish(state_log.state_log_msg(np.array(rows)))
 
     def _publish(self, out: StepOutput) -> None:
         with quiet_shutdown(self.context):
             if out.state is not None:
                 self._publish_state(out.state)
             if out.image is not None:
+                self._flush_state_log()
                 ns, frame = out.image_ns, out.image
                 for msg, pixels, pub in ((self._image_msg, frame.image, self.image_pub),
                                          (self._mask_msg, frame.mask, self.mask_pub)):
@@ -218,6 +237,7 @@ class SimNode(Node):
         msg = Header(frame_id=NODE_NAME)
         set_stamp(msg, now_ns)
         with quiet_shutdown(self.context):
+            self._flush_state_log()  # a client acting on the pause has every sample up to it
             self.paused_pub.publish(msg)
 
     # ------------------------------------------------------------------ inputs

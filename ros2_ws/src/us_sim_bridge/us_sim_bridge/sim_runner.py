@@ -120,13 +120,17 @@ class SimRunner:
 
     @property
     def paused(self) -> bool:
-        """True while stepping holds at the pause time (`set_pause_at`)."""
-        return self._loaded and 0 <= self._pause_at_steps <= self.world.step_count
+        """True while stepping holds at the pause time (`set_pause_at`): at the first state sample at or
+        after it, so the last state published is the instant it holds still at."""
+        steps = self.world.step_count
+        return self._loaded and 0 <= self._pause_at_steps <= steps and steps % self.config.steps_per_state == 0
 
     def set_pause_at(self, scenario_time_s: float) -> None:
-        """Hold still once the scenario time (since the last reset) reaches ``scenario_time_s``; < 0: never.
+        """Hold still once the scenario time (since the last reset) reaches ``scenario_time_s`` (at the first
+        state sample at or after it); < 0: never.
 
-        A pause time already passed pauses at once; a later one (or < 0) lets the stepping go on.
+        A pause time already passed pauses at the next state sample; a later one (or < 0) lets the
+        stepping go on.
         """
         with self._lock:
             self._pause_at_steps = -1 if scenario_time_s < 0 else round(scenario_time_s * 1e9 / self._step_ns)

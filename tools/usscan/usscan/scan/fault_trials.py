@@ -4,7 +4,8 @@ The fault graph is the scan graph free-running (no lockstep: a killed node must 
 up, and delays and drops are real-time phenomena), at ``real_time_factor`` (1 by default), with the
 fault relay (`us_sim_bridge.fault_relay_node`) on the sim's image and F/T outputs and on the
 segmentation's mask and features. The session takes the peak force from the sim's own reading
-(``/ft/wrench_raw``), not from the faulted one the controller sees.
+(its /sim/state_log holds the F/T reading before the relay), not from the faulted one the
+controller sees.
 
 `FaultInjector` switches a fault set (`faults`) on ``ONSET_S`` of sim time into a scan through the
 real interfaces: the orchestrator's kill / restart, the relay's and the sim's parameters, the sim's

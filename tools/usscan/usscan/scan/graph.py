@@ -87,14 +87,15 @@ def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR,
                            reset_clock_grid_s=RESET_CLOCK_GRID_S if lockstep else 0.0,
                            confidence_rate_hz=CONFIDENCE_RATE_HZ),
         NodeSpec("us_promp_core", "promp_navigator", name=NAVIGATOR, params_files=["config/navigator.yaml"],
-                 parameters={"lockstep": lockstep}),
+                 # lockstep: its clock is the /probe/pose stamps, so it needs no /clock (250 callbacks/s less)
+                 parameters={"lockstep": True, "use_sim_time": False} if lockstep else {"lockstep": False}),
     ]
 
 
 @contextmanager
 def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: float = REAL_TIME_FACTOR,
-               wall_timeout_s: float = 600.0, lockstep: bool = True, specs: list[NodeSpec] | None = None,
-               wrench_topic: str = "/ft/wrench") -> Iterator[ScanSession]:
+               wall_timeout_s: float = 600.0, lockstep: bool = True,
+               specs: list[NodeSpec] | None = None) -> Iterator[ScanSession]:
     """Start the scan graph, wait until it is ready and yield a `ScanSession` on it.
 
     The graph is registered as ``name`` so another terminal can join it; it stops on the way out.
@@ -107,7 +108,6 @@ def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: 
         wall_timeout_s: the session's wall-clock deadline for each wait (s).
         lockstep: the sim's lockstep (`graph_specs`).
         specs: the nodes, instead of `graph_specs` (the fault graph, `fault_trials.fault_graph_specs`).
-        wrench_topic: the F/T topic the session takes the peak force from.
 
     Returns:
         A context manager yielding the session.
@@ -125,7 +125,7 @@ def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: 
           file=sys.stderr)
     with registered(name) as record, Graph(specs, log_dir) as graph:
         print(join_hint(record.name), file=sys.stderr)
-        with ScanSession(graph.check, wall_timeout_s, wrench_topic) as session:
+        with ScanSession(graph.check, wall_timeout_s) as session:
             session.graph = graph
             session.wait_ready()
             yield session

@@ -3,8 +3,10 @@
 The services and topics it uses are the nodes' own: ``/navigator/reset``, ``/navigator/set_parameters``
 (method, model_path), ``/scan/start``, ``/scan/stop``; ``/admittance/set_mode/hold``,
 ``/admittance/reset``; ``/sim/set_parameters`` (scenario_index) + ``/sim/reset``. It watches
-``/scan/status`` (navigator and controller), ``/probe/pose``, ``/ft/wrench``, ``/us/features``, ``/us/confidence_moment``,
-``/scan/alpha`` and the ground truth ``/sim/ground_truth/seroma`` + ``/sim/ground_truth/mask``.
+``/scan/status`` (navigator and controller), ``/us/features``, ``/us/confidence_moment``,
+``/scan/alpha`` and the sim's ground truth: ``/sim/state_log`` (every state sample's probe pose
+and true F/T reading, in batches: `us_common.ros.state_log`; two 250 Hz subscriptions would cost
+this process more CPU than all the rest), ``/sim/ground_truth/seroma`` + ``/sim/ground_truth/mask``.
 
 The graph runs in the sim's lockstep (`graph`), and every step of a trial that could race the
 sim happens while the sim holds still (its ``pause_at_s``), so a trial's course is a function of
@@ -22,21 +24,23 @@ sim time alone. One trial (`ScanSession.scan`):
 """
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Callable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
+from geometry_msgs.msg import PointStamped
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.parameter import Parameter
+from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Image
-from std_msgs.msg import Float32MultiArray, Header
+from std_msgs.msg import Float32MultiArray, Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
 from us_common.geometry import Pose
-from us_common.ros import qos
+from us_common.ros import qos, state_log
 
 from ..graph_client import RESEND_S, GraphClient, GraphError
 from ..orchestrator import Graph
@@ -63,12 +67,9 @@ class ScanSession:
         check: raises when a node of the graph died (`orchestrator.Graph.check`).
         wall_timeout_s: wall-clock seconds one trial may take before the session gives up on it
             (a graph far slower than its real-time factor).
-        wrench_topic: the F/T topic the peak force is taken from (the fault graph's true reading is
-            ``/ft/wrench_raw``, `fault_trials`).
     """
 
-    def __init__(self, check: Callable[[], None], wall_timeout_s: float = 600.0,
-                 wrench_topic: str = "/ft/wrench") -> None:
+    def __init__(self, check: Callable[[], None], wall_timeout_s: float = 600.0) -> None:
         self.client = GraphClient("usscan_scan", check)
         self.graph: Graph | None = None  # the running graph (its processes), when `graph.scan_graph` started it
         self.wall_timeout_s = wall_timeout_s
@@ -93,8 +94,7 @@ class ScanSession:
         self.hard_limit_n = 20.0
         c = self.client
         c.watch(DiagnosticStatus, "/scan/status", qos.RELIABLE, self._on_status)
-        c.watch(PoseStamped, "/probe/pose", qos.RELIABLE, self._on_pose)
-        c.watch(WrenchStamped, wrench_topic, qos.SENSOR, self._on_wrench)
+        c.watch(Float64MultiArray, state_log.TOPIC, state_log.QOS, self._on_state_log)
         c.watch(Float32MultiArray, "/us/features", qos.RELIABLE, self._on_features)
         c.watch(Float32MultiArray, "/scan/alpha", qos.RELIABLE, self._on_alpha)
         c.watch(Float32MultiArray, "/us/confidence_moment", qos.RELIABLE, self._on_moment)
@@ -105,12 +105,12 @@ class ScanSession:
     # ------------------------------------------------------------------ topics
     @property
     def sim_s(self) -> float:
-        """The sim time (s) of the newest /probe/pose (the state samples' clock; /clock is not watched)."""
+        """The sim time (s) of the newest state sample (/sim/state_log; /clock is not watched)."""
         return max(0.0, self.pose_s)
 
     @property
     def probe_pose(self) -> Pose | None:
-        """The newest /probe/pose (world), None before the first."""
+        """The newest state sample's probe pose (world), None before the first."""
         return None if self._pose is None else self._pose[1]
 
     @property
@@ -139,28 +139,28 @@ class ScanSession:
         self.paused_s = _seconds(msg.stamp)
         self.pauses += 1
 
-    def _on_pose(self, msg: PoseStamped) -> None:
-        p, q = msg.pose.position, msg.pose.orientation
-        pose = Pose.from_quaternion((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
-        t = _seconds(msg.header.stamp)
-        self._pose = (t, pose)
-        # the newest sample's time, monotone, unless the sim's clock went back (a restarted sim, a clock step)
-        self.pose_s = t if t < self.pose_s - CLOCK_BACK_S else max(self.pose_s, t)
+    def _on_state_log(self, msg: Float64MultiArray) -> None:
+        try:
+            rows = state_log.state_log_rows(msg)
+        except ValueError as exc:
+            print(f"usscan: ignored a /sim/state_log message: {exc}", file=sys.stderr)
+            return
+        if not len(rows):
+            return
+        t, positions, wrenches = rows[:, 0], rows[:, 1:4], rows[:, 8:14]
+        rotations = Rotation.from_quat(rows[:, 4:8]).as_matrix()
+        self._pose = (float(t[-1]), Pose(positions[-1], rotations[-1]))
+        for stamp in t:  # the newest sample's time, monotone, unless the sim's clock went back (a restarted sim, a clock step)
+            self.pose_s = stamp if stamp < self.pose_s - CLOCK_BACK_S else max(self.pose_s, stamp)
         if self.pose_log is not None:
-            self.pose_log.append((t, pose.position))
+            self.pose_log.extend(zip(t.tolist(), positions))
         record = self._record
         if record is not None:
-            record.pose_t.append(t)
-            record.positions.append(pose.position)
-
-    def _on_wrench(self, msg: WrenchStamped) -> None:
-        record, pose = self._record, self._pose
-        if record is None or pose is None:
-            return
-        f, m = msg.wrench.force, msg.wrench.torque
-        record.wrench_t.append(_seconds(msg.header.stamp))
-        record.wrenches.append(np.array([f.x, f.y, f.z, m.x, m.y, m.z]))
-        record.wrench_rotations.append(pose[1].rotation)
+            record.pose_t.extend(t.tolist())
+            record.positions.extend(positions)
+            record.wrench_t.extend(t.tolist())
+            record.wrenches.extend(wrenches)
+            record.wrench_rotations.extend(rotations)
 
     def _on_features(self, msg: Float32MultiArray) -> None:
         self.features_seen += 1
@@ -267,7 +267,9 @@ class ScanSession:
         ``at_least_s`` or later (s); returns its time (s): the sim and the control loop are there."""
         before = self.pauses
         request()
-        self.client.wait(lambda: self.pauses > before and self.paused_s >= at_least_s, what, self.wall_timeout_s)
+        # the sim sends its state log up to the pause before /sim/paused, on another connection
+        self.client.wait(lambda: self.pauses > before and self.paused_s >= at_least_s and self.pose_s >= self.paused_s,
+                         what, self.wall_timeout_s)
         return self.paused_s
 
     def _navigator_time(self) -> float:
