@@ -76,6 +76,22 @@ def test_judge_from_the_ground_truth():
     assert not failed.success and failed.reason == "lost"
 
 
+def test_samples_after_the_navigators_last_decision_are_not_part_of_the_scan():
+    base = record()
+    gravity_z = -0.651 * 9.81
+    late = record(pose_t=base.pose_t + [10.1, 10.2], positions=base.positions + [np.array([0.7, 0.0, 0.2])] * 2,
+                  wrench_t=base.wrench_t + [10.1, 10.2],
+                  wrenches=base.wrenches + [np.array([0, 0, 30.0 + gravity_z, 0, 0, 0])] * 2,
+                  wrench_rotations=base.wrench_rotations + [DOWN] * 2)
+    trial = judge("s1", "servo", late)  # the sim ran on 0.2 s before the session saw the end
+    assert trial.path_length_mm == pytest.approx(100.0) and trial.peak_force_n == pytest.approx(5.0, abs=1e-6)
+    assert trial.success and len(trial.series["pose_t"]) == 101
+    # a clock that jumped back mid-scan: the samples after the jump (stamped earlier) still count
+    jumped = record(pose_t=list(np.r_[np.linspace(0.0, 5.0, 51), np.linspace(0.1, 5.0, 50)]),
+                    wrench_t=list(np.r_[np.linspace(0.0, 5.0, 51), np.linspace(0.1, 5.0, 50)]), end_s=5.0)
+    assert judge("s1", "servo", jumped).path_length_mm == pytest.approx(100.0)
+
+
 @pytest.mark.ros
 @pytest.mark.slow
 def test_evaluate_two_placements_both_methods(tmp_path, monkeypatch):

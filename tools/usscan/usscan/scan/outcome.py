@@ -133,6 +133,12 @@ class ScanOutcome:
         return {k: v for k, v in asdict(self).items() if k != "series"}
 
 
+def _samples_until(times: list[float], end_s: float) -> int:
+    """How many of the samples at ``times`` (s, in arrival order) belong to a scan ending at ``end_s``: up to
+    the last one stamped at or before it (a clock that jumped back mid-scan keeps the samples after the jump)."""
+    return next((k + 1 for k in range(len(times) - 1, -1, -1) if times[k] <= end_s + 1e-9), 0)
+
+
 def judge(scenario: str, method: str, record: ScanRecord, scenario_index: int = -1) -> ScanOutcome:
     """The outcome of a scan (module docstring).
 
@@ -148,9 +154,12 @@ def judge(scenario: str, method: str, record: ScanRecord, scenario_index: int = 
         success.
     """
     duration = record.end_s - record.start_s
-    norms, along = (contact_forces(np.array(record.wrenches), np.array(record.wrench_rotations))
-                    if record.wrenches else (np.zeros(0), np.zeros(0)))
-    wrench_t = np.array(record.wrench_t)
+    # the scan ends at the navigator's last decision; the samples the session received after it (the sim
+    # runs on until the session sees the end, longer on a fast machine) are not part of it
+    n_wrench, n_pose = _samples_until(record.wrench_t, record.end_s), _samples_until(record.pose_t, record.end_s)
+    norms, along = (contact_forces(np.array(record.wrenches[:n_wrench]), np.array(record.wrench_rotations[:n_wrench]))
+                    if n_wrench else (np.zeros(0), np.zeros(0)))
+    wrench_t = np.array(record.wrench_t[:n_wrench])
     peak = float(norms.max()) if norms.size else math.nan
     window = (wrench_t >= record.end_s - FINAL_FORCE_WINDOW_S) & (wrench_t <= record.end_s)
     final_force = float(np.mean(along[window])) if window.any() else (float(along[-1]) if along.size else math.nan)
@@ -164,10 +173,10 @@ def judge(scenario: str, method: str, record: ScanRecord, scenario_index: int = 
     latencies = np.array(record.latencies_s, float)
     latencies = latencies[np.isfinite(latencies)]
     p50, p95 = (np.percentile(latencies, [50, 95]) * 1e3) if latencies.size else (math.nan, math.nan)
-    positions = np.array(record.positions) if record.positions else np.zeros((0, 3))
+    positions = np.array(record.positions[:n_pose]) if n_pose else np.zeros((0, 3))
     keep = slice(None, None, max(1, len(positions) // 1500))  # at most ~1500 points per series in the report
     series = {
-        "pose_t": [t - record.start_s for t in record.pose_t[keep]], "position": positions[keep].tolist(),
+        "pose_t": [t - record.start_s for t in record.pose_t[:n_pose][keep]], "position": positions[keep].tolist(),
         "force_t": (wrench_t[keep] - record.start_s).tolist() if wrench_t.size else [],
         "force_n": along[keep].tolist(),
         "features_t": [t - record.start_s for t in record.features_t],
