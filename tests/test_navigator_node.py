@@ -220,6 +220,7 @@ def test_lockstep_decides_once_per_complete_image_on_the_pose_of_its_time():
         assert len(sent["done"]) == 2  # decided on the pose at or before its time: the one before the image
         target = sent["target"][-1]  # takes effect one latency after its image
         assert target.header.stamp.sec * 1_000_000_000 + target.header.stamp.nanosec == image_ns + 50_000_000
+        assert float(sent["status"][-1]["image_latency_s"]) == pytest.approx(0.05)  # the fixed latency, not 0
         node._on_frame_done(Header(stamp=_stamp(image_ns), frame_id="segmentation"))  # a repeat: nothing new
         assert len(sent["done"]) == 2
         # an image stamped far after the node's clock (a broken source) is refused: it would hold back

@@ -91,3 +91,14 @@ def test_a_seroma_seen_only_at_the_excursion_is_closed_on_from_there(model):
     assert out.state.value == "centred", (t, out.detail)
     assert "exploring" in stages and "following" in stages and "closing" in stages
     assert abs(probe.position[1] - 0.012) < 1e-3  # from the excursion's side on to the seroma centre
+
+
+def test_the_batched_path_rows_are_the_poses_of_each_motion():
+    from us_promp_core.navigation.dims import motion_path_rows, motion_to_pose, pose_array
+
+    rng = np.random.default_rng(3)
+    start = Pose(np.array([0.5, 0.02, 0.2]), Rotation.from_rotvec([3.0, 0.2, -0.1]).as_matrix())
+    motions = np.hstack([rng.normal(0.0, 0.01, (50, 3)), rng.normal(0.0, 0.2, (50, 3))])
+    expected = np.array([pose_array(motion_to_pose(start, m)) for m in motions])
+    np.testing.assert_allclose(motion_path_rows(start, motions), expected, atol=1e-12)
+    assert motion_path_rows(start, np.zeros((0, 6))).shape == (0, 7)

@@ -17,7 +17,8 @@ with the model's dim names; empty for the iProMP and the servo) at each new imag
 ``/scan/status`` (diagnostic_msgs/DiagnosticStatus: name = the node name, message = the state,
 values = the core's `NavigatorOutput.status_values` (state, reason, stage, centred, detail,
 latency_s, compute_s, phase, side, ...) plus method, image_latency_s (the stamp of the image to the
-publication of the target conditioned on it, node clock), image_stamp_s) with every target.
+publication of the target conditioned on it, node clock; with the lockstep, to the target's stamp,
+when it takes effect: ``lockstep_latency_s``), image_stamp_s) with every target.
 Services: ``/scan/start``, ``/scan/stop`` (std_srvs/Trigger): start a scan from the current probe pose
 (the controller is switched to tracking), stop it (failed: stopped); the controller goes to hold
 when a scan ends; ``~/reset`` (std_srvs/Trigger): back to idle, no target. ``method`` and
@@ -449,7 +450,10 @@ class NavigatorNode(Node):
                 self.target_pub.publish(msg)
                 if image_stamp is not None and out.state is ScanState.SCANNING:
                     self._used_image_stamp = image_stamp
-                    self._image_latency = self._now() - image_stamp
+                    # the image's stamp to when its target takes effect: lockstep, the fixed latency the
+                    # target is stamped with (the node clock stands still while it decides); else now
+                    self._image_latency = (self._target_stamp_ns() * 1e-9 if self._lockstep else self._now()) \
+                        - image_stamp
             if new_image and out.state is ScanState.SCANNING:
                 self._publish_path(out)
                 self.alpha_pub.publish(labelled_array(self._alpha_labels[:len(out.alpha)], out.alpha.tolist()))

@@ -62,6 +62,20 @@ def motion_to_pose(start: Pose, motion: np.ndarray) -> Pose:
                 start.rotation @ Rotation.from_rotvec(motion[3:]).as_matrix())
 
 
+def motion_path_rows(start: Pose, motions: np.ndarray) -> np.ndarray:
+    """(n, 7) rows [x, y, z, qx, qy, qz, qw] (world) of motions (n, 6) in the start probe frame.
+
+    `motion_to_pose` of each row, batched: a 50-point path costs one rotation conversion, not 50
+    (they were most of a learned navigator's time per image).
+    """
+    motions = np.asarray(motions, dtype=float).reshape(-1, 6)
+    if not len(motions):
+        return np.zeros((0, 7))
+    positions = start.position + motions[:, :3] @ start.rotation.T
+    rotations = np.einsum("ij,njk->nik", start.rotation, Rotation.from_rotvec(motions[:, 3:]).as_matrix())
+    return np.hstack([positions, Rotation.from_matrix(rotations).as_quat()])
+
+
 def pose_to_motion(start: Pose, pose: Pose) -> np.ndarray:
     """The motion (6,) of ``pose`` (world) relative to ``start``, in the start probe frame."""
     return np.concatenate([start.rotation.T @ (pose.position - start.position),

@@ -40,12 +40,12 @@ import numpy as np
 from us_common.geometry import Pose
 
 from ..conditionable import ConditionableModel
-from .dims import ModelLayout, motion_to_pose, pose_to_motion
+from .dims import ModelLayout, motion_path_rows, motion_to_pose, pose_to_motion
 from .closing import ClosingConfig, ImageClosing
 from .motion_view import OBSERVED_MOTION_NAMES, observing_motion
 from .elevation import ElevationProbe, ElevationProbeConfig, ProbeStage
 from .phase import PhaseConfig, PhaseTracker
-from .scan_machine import Features, MachineConfig, Plan, ScanMachine, pose_rows
+from .scan_machine import Features, MachineConfig, Plan, ScanMachine
 
 
 @dataclass(frozen=True)
@@ -176,7 +176,7 @@ class PrompNavigator(ScanMachine):
 
     def _path_rows(self) -> np.ndarray:
         scan = self._scan
-        return pose_rows([motion_to_pose(scan.start, m) for m in scan.motion])
+        return motion_path_rows(scan.start, scan.motion)
 
     def _plan(self, now: float, dt: float, features: Features, probe: Pose, new_image: bool) -> Plan:
         scan = self._scan
