@@ -17,8 +17,10 @@ with the model's dim names; empty for the iProMP and the servo) at each new imag
 ``/scan/status`` (diagnostic_msgs/DiagnosticStatus: name = the node name, message = the state,
 values = the core's `NavigatorOutput.status_values` (state, reason, stage, centred, detail,
 latency_s, compute_s, phase, side, ...) plus method, image_latency_s (the stamp of the image to the
-publication of the target conditioned on it, node clock; with the lockstep, to the target's stamp,
-when it takes effect: ``lockstep_latency_s``), image_stamp_s) with every target.
+publication of the target conditioned on it: its age on the node clock when its features came plus
+the wall time the node took to publish the target, since the node clock stands still while this
+node computes; with the lockstep, to the target's stamp, when it takes effect: ``lockstep_latency_s``),
+image_stamp_s) with every target.
 Services: ``/scan/start``, ``/scan/stop`` (std_srvs/Trigger): start a scan from the current probe pose
 (the controller is switched to tracking), stop it (failed: stopped); the controller goes to hold
 when a scan ends; ``~/reset`` (std_srvs/Trigger): back to idle, no target. ``method`` and
@@ -42,6 +44,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import replace
@@ -191,6 +194,7 @@ class NavigatorNode(Node):
         self._state = ScanState.IDLE
         self._image_stamp: float | None = None  # the newest /us/mask stamp (s)
         self._image_latency = float("nan")
+        self._arrived = time.monotonic()  # free-running: wall time the newest features came (s)
         self._used_image_stamp = float("nan")
         self._lockstep = bool(values["lockstep"])
         self._inputs = tuple(n.strip() for n in values["lockstep_inputs"].split(",") if n.strip())
@@ -284,6 +288,7 @@ class NavigatorNode(Node):
         # image (a slow or delayed link) is stale by its age, not fresh by its arrival
         stamp = now if self._image_stamp is None else min(now, self._image_stamp)
         self.core.observe_features(Features(stamp, area, lateral, depth, visible > 0.5))
+        self._arrived = time.monotonic()
         self._cycle(now, new_image=True, image_stamp=self._image_stamp)
 
     def _on_confidence(self, msg: Float32MultiArray) -> None:
@@ -451,9 +456,11 @@ class NavigatorNode(Node):
                 if image_stamp is not None and out.state is ScanState.SCANNING:
                     self._used_image_stamp = image_stamp
                     # the image's stamp to when its target takes effect: lockstep, the fixed latency the
-                    # target is stamped with (the node clock stands still while it decides); else now
-                    self._image_latency = (self._target_stamp_ns() * 1e-9 if self._lockstep else self._now()) \
-                        - image_stamp
+                    # target is stamped with; else the image's age on the node clock when its features
+                    # came plus the wall time to this publication (the node clock, updated by this node's
+                    # own executor, stands still while it computes)
+                    self._image_latency = (self._target_stamp_ns() * 1e-9 - image_stamp if self._lockstep
+                                           else self._now() - image_stamp + time.monotonic() - self._arrived)
             if new_image and out.state is ScanState.SCANNING:
                 self._publish_path(out)
                 self.alpha_pub.publish(labelled_array(self._alpha_labels[:len(out.alpha)], out.alpha.tolist()))
