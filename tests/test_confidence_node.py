@@ -159,7 +159,8 @@ def test_node_answers_and_survives_bad_frames(tmp_path, frames: list[np.ndarray]
             probe.wait_for(lambda: len(probe.moments) > 0, "a confidence moment")
             moment = probe.moments[-1]
             assert [d.label for d in moment.layout.dim] == [
-                "moment,moment_normalised,mean_confidence,uncoupled_left,uncoupled_right"]
+                "moment,moment_normalised,mean_confidence,uncoupled_left,uncoupled_right",
+                "image_stamp_ns=11000000123"]  # the image it was made of (us_common.ros.conversions.image_stamp_ns)
             assert moment.layout.dim[0].size == 5
             np.testing.assert_allclose(moment.data[:3], confidence_moment(expected).as_array(), rtol=1e-5)
             np.testing.assert_allclose(moment.data[3:], [16 / 80, 0.0], atol=1e-6)

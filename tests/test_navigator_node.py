@@ -281,3 +281,56 @@ def test_killing_the_navigator_mid_scan_stops_the_arm_and_is_reported(tmp_path):
     assert after and after[-1][0] > after[0][0] + 0.5, "no poses recorded after the kill"
     moved = max(np.linalg.norm(p - after[0][1]) for _, p in after)
     assert moved < 2e-4, f"the probe moved {moved * 1e3:.2f} mm after the watchdog time"
+
+
+@pytest.mark.ros
+def test_lockstep_waits_for_the_features_of_the_image_and_takes_an_earlier_images_moment():
+    """Stamped features and moments (their image's stamp): the data may come after the dones."""
+    from us_promp_core.navigator_node import NavigatorNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    node = NavigatorNode(context=context, parameter_overrides=[
+        Parameter("lockstep", value=True), Parameter("set_controller_mode", value=False)])
+    done: list = []
+    node._done._pub.publish = done.append
+    node.status_pub.publish = lambda m: None
+    node.target_pub.publish = lambda m: None
+    seen: list = []
+    observe = node.core.observe_confidence
+    node.core.observe_confidence = lambda c: (seen.append(c), observe(c))
+    try:
+        def pose(ns: int) -> None:
+            msg = PoseStamped()
+            msg.header.frame_id, msg.header.stamp = "world", _stamp(ns)
+            fill_pose(msg.pose, START)
+            node._on_pose(msg)
+
+        def dones(ns: int) -> None:
+            for name in ("segmentation", "confidence"):
+                node._on_frame_done(Header(stamp=_stamp(ns), frame_id=name))
+
+        first, second, third = 1_000_000_000, 1_033_333_333, 1_066_666_667
+        pose(first)
+        node._on_features(labelled_array(FEATURE_LABELS, [2e-4, 0.004, 0.02, 1.0], image_stamp_ns=first))
+        node._on_confidence(labelled_array(MOMENT_LABELS, [1.0, 0.1, 0.6], image_stamp_ns=first))
+        dones(first)
+        assert len(done) == 1
+        pose(second)
+        dones(second)
+        assert len(done) == 1  # both done, but the image's features have not come yet (another connection)
+        node._on_features(labelled_array(FEATURE_LABELS, [2e-4, 0.004, 0.02, 1.0], image_stamp_ns=second))
+        assert len(done) == 2  # decided as soon as they came
+        # the first image had no moment of an earlier image; the second takes the first's, with its time
+        assert [round(c.stamp_s, 9) for c in seen] == [1.0]
+        pose(third)
+        dones(third)  # a frame segmentation dropped: no features will come for it
+        assert len(done) == 2
+        fourth = third + 33_333_333  # (the sim sends it once it gives up waiting for the third's done)
+        pose(fourth)
+        dones(fourth)
+        node._on_features(labelled_array(FEATURE_LABELS, [2e-4, 0.004, 0.02, 1.0], image_stamp_ns=fourth))
+        assert len(done) == 3 and done[-1].stamp.nanosec == fourth % 1_000_000_000  # the newest image decides
+    finally:
+        node.destroy_node()
+        context.try_shutdown()

@@ -42,7 +42,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Float32MultiArray
 
 from us_common.ros import qos
-from us_common.ros.conversions import image_from_msg, image_msg, labelled_array, stamp_key
+from us_common.ros.conversions import image_from_msg, image_msg, labelled_array, stamp_key, stamp_ns
 from us_common.ros.node_main import node_main, quiet_shutdown
 from us_common.parameters import ParameterSpec
 from us_common.ros.frame_done import LOCKSTEP_SPEC, FrameDone
@@ -114,7 +114,8 @@ class ConfidenceNode(Node):
         """Runs on a stream worker thread, in arrival order; ``tag`` is the frame's header and contact."""
         header, contact = tag
         moment = labelled_array(MOMENT_ORDER + CONTACT_ORDER,
-                                np.concatenate([confidence_moment(conf).as_array(), contact.as_array()]))
+                                np.concatenate([confidence_moment(conf).as_array(), contact.as_array()]),
+                                stamp_ns(header))
         with quiet_shutdown(self.context):
             self._conf_pub.publish(image_msg(conf.astype(np.float32), header))
             self._moment_pub.publish(moment)

@@ -40,7 +40,7 @@ from std_msgs.msg import Float32MultiArray  # noqa: E402
 from us_common.parameters import ParameterSpec  # noqa: E402
 from us_common.ros import qos  # noqa: E402
 from us_common.ros.frame_done import LOCKSTEP_SPEC, FrameDone  # noqa: E402
-from us_common.ros.conversions import image_from_msg, image_msg, labelled_array  # noqa: E402
+from us_common.ros.conversions import image_from_msg, image_msg, labelled_array, stamp_ns  # noqa: E402
 from us_common.ros.node_main import node_main  # noqa: E402
 from us_common.ros.parameters import NodeParameters  # noqa: E402
 
@@ -118,7 +118,7 @@ class SegmentationNode(Node):
         values = [float(v) for v in features.as_array()]
 
         self._mask_pub.publish(image_msg(mask.astype(bool), msg.header))
-        self._features_pub.publish(labelled_array(FEATURE_ORDER, values))
+        self._features_pub.publish(labelled_array(FEATURE_ORDER, values, stamp_ns(msg.header)))
         if features.visible:
             point = PointStamped()
             point.header.stamp = msg.header.stamp

@@ -62,7 +62,7 @@ from std_srvs.srv import Trigger
 
 from us_common.parameters import ParameterError, ParameterSpec
 from us_common.ros import frame_done, qos
-from us_common.ros.conversions import fill_pose, labelled_array, pose_from_msg, set_stamp
+from us_common.ros.conversions import fill_pose, image_stamp_ns, labelled_array, pose_from_msg, set_stamp
 from us_common.ros.node_main import node_main, quiet_shutdown
 from us_common.ros.parameters import NodeParameters
 from us_promp_core import IntervalIProMP, IProMP, load_model
@@ -109,6 +109,7 @@ SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("lockstep_latency_s", 1.0 / 30.0, "lockstep: a target takes effect this long after its image "
                   "(its stamp); at least the sim's image period", "s", 0.0, 1.0),
 )
+MOMENT_HISTORY = 8  # lockstep: /us/confidence_moment messages kept to pick the one an image decides on
 POSE_HISTORY = 64  # lockstep: /probe/pose samples kept to find the one of an image's time (0.25 s at 250 Hz)
 POSE_HISTORY_QOS = QoSProfile(depth=POSE_HISTORY, reliability=ReliabilityPolicy.RELIABLE)  # none dropped
 
@@ -201,8 +202,11 @@ class NavigatorNode(Node):
         self._inputs_done = {name: -1 for name in self._inputs}  # lockstep: newest done stamp (ns) per input
         self._frame_ns = -1  # lockstep: the stamp of the last image decided on (ns)
         self._due_ns = -1  # lockstep: the stamp of the image every input is done with (ns), decided once posed
-        self._pending_features: Features | None = None  # lockstep: the newest, stamped at the image's time
-        self._pending_confidence: Confidence | None = None
+        # lockstep: the newest features and the last moments, each with the stamp (ns) of its image (None:
+        # an unstamped publisher, taken as of the next decision)
+        self._pending_features: tuple[int | None, Features] | None = None
+        self._moments: deque[tuple[int | None, Confidence]] = deque(maxlen=MOMENT_HISTORY)
+        self._features_stamped = False  # the newest /us/features named its image (then each image waits for its own)
         self._poses: deque[ProbeState] = deque(maxlen=POSE_HISTORY)  # lockstep: by stamp
         self._latency_ns = round(values["lockstep_latency_s"] * 1e9)
         self._period_s = 1.0 / values["publish_rate_hz"]
@@ -281,7 +285,10 @@ class NavigatorNode(Node):
             self._error(f"ignored /us/features: {exc}")
             return
         if self._lockstep:
-            self._pending_features = Features(math.nan, area, lateral, depth, visible > 0.5)
+            stamp = image_stamp_ns(msg)
+            self._features_stamped = stamp is not None
+            self._pending_features = (stamp, Features(math.nan, area, lateral, depth, visible > 0.5))
+            self._decide_when_posed()  # the image's done may have come first (another connection)
             return
         now = self._now()
         # the features are as old as their image (the newest /us/mask's stamp, sent with them): a late
@@ -298,7 +305,7 @@ class NavigatorNode(Node):
             self._error(f"ignored /us/confidence_moment: {exc}")
             return
         if self._lockstep:
-            self._pending_confidence = confidence
+            self._moments.append((image_stamp_ns(msg), confidence))
             return
         self.core.observe_confidence(confidence)
 
@@ -327,26 +334,49 @@ class NavigatorNode(Node):
         due = self._due_ns
         if due <= self._frame_ns or not self._poses or self._poses[-1].stamp_s < due * 1e-9 - 1e-9:
             return
+        pending = self._pending_features
+        if (self._features_stamped and (pending is None or pending[0] < due)
+                and min(self._inputs_done.values()) <= due):
+            return  # the image's features are on their way (their topic is not the done's); none coming
+            # for it (a dropped frame) shows when every input is done with a later image
         self._frame_ns = due
         now = due * 1e-9
         probe = next((p for p in reversed(self._poses) if p.stamp_s <= now + 1e-9), None)
         if probe is not None:
             self.core.observe_probe(probe)
-        f, c = self._pending_features, self._pending_confidence
-        self._pending_features = self._pending_confidence = None  # an image without new ones keeps the old stamps
-        if f is None:  # a frame segmentation dropped, or its answer overtaken by its done
-            self._error(f"lockstep: decided on the image at {now:.3f} s without new features")
-        # no new moment is normal (a confidence node capped below the image rate, `max_rate_hz`): the
-        # last one keeps its image's time, and the quality gate's 0.2 s staleness rule judges its age
+        f = pending[1] if pending is not None and (pending[0] is None or pending[0] == due) else None
         if f is not None:
+            self._pending_features = None
             self.core.observe_features(replace(f, stamp_s=now))
+        else:  # a frame segmentation dropped (or, unstamped, its answer overtaken by its done)
+            self._error(f"lockstep: decided on the image at {now:.3f} s without new features")
+        c = self._moment_for(due)
         if c is not None:
-            self.core.observe_confidence(replace(c, stamp_s=now))
+            self.core.observe_confidence(c)
         self._cycle(now, new_image=True, image_stamp=now)
         done = Header()
         set_stamp(done, due)
         with quiet_shutdown(self.context):
             self._done.publish(done.stamp)
+
+    def _moment_for(self, due_ns: int) -> Confidence | None:
+        """Lockstep: the confidence moment an image decides on, stamped with its own image's time.
+
+        The newest stamped moment of an *earlier* image: a moment and the confidence node's done travel
+        on two topics, so the image's own moment may come after its done, while an earlier image's has
+        had a whole round through the sim to arrive. The confidence node maps every third image in the
+        scan graph (`max_rate_hz`), so the moment is at most 0.1 s old, within the 0.2 s staleness rule.
+        An unstamped publisher's newest moment is taken as of this image, as it comes.
+        """
+        earlier = [(stamp, c) for stamp, c in self._moments if stamp is not None and stamp < due_ns]
+        if earlier:
+            stamp, c = max(earlier, key=lambda item: item[0])
+            return replace(c, stamp_s=stamp * 1e-9)
+        unstamped = [c for stamp, c in self._moments if stamp is None]
+        if unstamped:
+            self._moments.clear()
+            return replace(unstamped[-1], stamp_s=due_ns * 1e-9)
+        return None
 
     def _on_pose(self, msg: PoseStamped) -> None:
         if msg.header.frame_id not in WORLD_FRAMES:

@@ -94,12 +94,19 @@ def image_msg(image: np.ndarray, header: Header | None = None) -> Image:
     return fill_image(Image(header=header if header is not None else Header()), image)
 
 
-def labelled_array(labels: Sequence[str], values: Sequence[float]) -> Float32MultiArray:
+IMAGE_STAMP_LABEL = "image_stamp_ns="
+
+
+def labelled_array(labels: Sequence[str], values: Sequence[float], image_stamp_ns: int | None = None
+                   ) -> Float32MultiArray:
     """Float32MultiArray of ``values`` with one dimension labelled ``"a,b,c"`` (the values' names).
 
     Args:
         labels: the values' names.
         values: the values.
+        image_stamp_ns: the stamp (ns) of the image the values were made of: a second dimension of
+            size 1 labelled ``IMAGE_STAMP_LABEL`` + the stamp (readers by label look at the first
+            dimension only; `image_stamp_ns` reads it back).
 
     Returns:
         The std_msgs/Float32MultiArray.
@@ -109,8 +116,21 @@ def labelled_array(labels: Sequence[str], values: Sequence[float]) -> Float32Mul
     """
     if len(labels) != len(values):
         raise ValueError(f"{len(labels)} labels for {len(values)} values")
-    dim = MultiArrayDimension(label=",".join(labels), size=len(labels), stride=len(labels))
-    return Float32MultiArray(layout=MultiArrayLayout(dim=[dim], data_offset=0), data=[float(v) for v in values])
+    dims = [MultiArrayDimension(label=",".join(labels), size=len(labels), stride=len(labels))]
+    if image_stamp_ns is not None:
+        dims.append(MultiArrayDimension(label=f"{IMAGE_STAMP_LABEL}{int(image_stamp_ns)}", size=1, stride=1))
+    return Float32MultiArray(layout=MultiArrayLayout(dim=dims, data_offset=0), data=[float(v) for v in values])
+
+
+def image_stamp_ns(msg: Float32MultiArray) -> int | None:
+    """The image stamp (ns) a `labelled_array` names, or None (none named, or not a number)."""
+    for dim in msg.layout.dim[1:]:
+        if dim.label.startswith(IMAGE_STAMP_LABEL):
+            try:
+                return int(dim.label[len(IMAGE_STAMP_LABEL):])
+            except ValueError:
+                return None
+    return None
 
 
 def set_stamp(header: Header, ns: int) -> None:
@@ -121,6 +141,11 @@ def set_stamp(header: Header, ns: int) -> None:
         ns: the time (ns).
     """
     header.stamp.sec, header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def stamp_ns(header: Header) -> int:
+    """A header's stamp in nanoseconds."""
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
 def stamp_key(header: Header) -> tuple[int, int]:
