@@ -56,6 +56,7 @@ def fault_graph_specs(scenario_file: Path, real_time_factor: float = FAULT_REAL_
 #: RESTART_ATTEMPTS times in all: once in CI a restarted controller never received /clock and never ran
 RESTART_READY_S = 60.0
 RESTART_ATTEMPTS = 3
+CLOCK_SLACK_S = 1.0  # a restarted navigator's decision time within this of the sim's: it hears /clock
 
 
 class FaultInjector:
@@ -148,8 +149,11 @@ class FaultInjector:
                 s.forget(sim=self.killed == "sim")
                 try:
                     s.wait_ready(RESTART_READY_S)
+                    if self.killed == "navigator":  # its status also comes from features, without a clock
+                        c.wait(lambda: s.navigator_time_s >= s.sim_s - CLOCK_SLACK_S,
+                               "the restarted navigator on the sim's clock", RESTART_READY_S)
                     break
-                except GraphError as exc:  # once seen: a restarted controller that never got /clock (DDS)
+                except GraphError as exc:  # seen: a restarted controller or navigator that never got /clock (DDS)
                     if attempt == RESTART_ATTEMPTS:
                         raise
                     print(f"fault injector: {label} restarted but not ready ({exc}); restarting it again",

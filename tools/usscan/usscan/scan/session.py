@@ -272,6 +272,11 @@ class ScanSession:
                          what, self.wall_timeout_s)
         return self.paused_s
 
+    @property
+    def navigator_time_s(self) -> float:
+        """The sim time (s) of the navigator's newest status (its ``time_s``; NaN before one)."""
+        return self._navigator_time()
+
     def _navigator_time(self) -> float:
         try:
             return float(self.navigator.get("time_s", "nan"))
