@@ -114,7 +114,8 @@ def test_node_answers_and_survives_bad_frames(tmp_path, frames):
             assert dice > 0.9
 
             feats = [f for f in probe.feature_order if f.data[3] == 1.0][0]
-            assert [d.label for d in feats.layout.dim] == ["area_m2,centroid_lateral_m,centroid_depth_m,visible"]
+            assert [d.label for d in feats.layout.dim] == ["area_m2,centroid_lateral_m,centroid_depth_m,visible",
+                                                         "image_stamp_ns=11000000123"]  # the image they come from
             assert feats.layout.dim[0].size == 4
             plane = ImagePlane()
             expected = mask_features(pred, plane.pixel_spacing_m)
