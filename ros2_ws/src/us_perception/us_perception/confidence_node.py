@@ -97,7 +97,7 @@ class ConfidenceNode(Node):
         self.get_logger().info(f"confidence map settings: {settings}")
 
     def _on_image(self, msg: Image) -> None:
-        if not self._rate.take(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9):
+        if not self._rate.take(stamp_ns(msg.header) * 1e-9):
             self._done.publish(msg.header.stamp)
             return
         try:
