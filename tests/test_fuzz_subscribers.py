@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import threading
 
 import numpy as np
 import pytest
@@ -51,15 +52,25 @@ START = Pose(np.array([0.5, 0.0, 0.09]), np.diag([1.0, -1.0, -1.0]))  # over the
 
 
 class RecordingLogger:
-    """Stands in for a node's logger: keeps (level, text, keyword arguments) of what is logged while
-    ``feeding`` (in a callback with a fuzzed message; the node's own threads log too)."""
+    """Stands in for a node's logger: keeps (level, text, keyword arguments) of what the callback fed
+    a fuzzed message logs while ``feeding``. Lines from the node's own threads (the sim loop's
+    lockstep notes) are not the message's doing and are left out, however the threads interleave."""
 
     def __init__(self) -> None:
         self.lines: list[tuple[str, str, dict]] = []
-        self.feeding = False
+        self._feeder: int | None = None
+
+    @property
+    def feeding(self) -> bool:
+        return self._feeder is not None
+
+    @feeding.setter
+    def feeding(self, on: bool) -> None:
+        self._feeder = threading.get_ident() if on else None
 
     def _log(self, level: str):
-        return lambda text, **kwargs: self.feeding and self.lines.append((level, str(text), kwargs))
+        return lambda text, **kwargs: (threading.get_ident() == self._feeder
+                                       and self.lines.append((level, str(text), kwargs)))
 
     def __getattr__(self, level: str):
         if level in ("debug", "info", "warning", "warn", "error", "fatal"):
