@@ -18,7 +18,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 from us_sim_bridge.scenario import generate_scenarios, save_scenarios  # noqa: E402
-from usscan.scan.fault_trials import fault_graph_specs, fault_trial  # noqa: E402
+from usscan.scan.fault_trials import FAULT_GRAPH_ENV, fault_graph_specs, fault_trial  # noqa: E402
 from usscan.scan.faults import parse_faults  # noqa: E402
 from usscan.scan.graph import scan_graph  # noqa: E402
 
@@ -51,7 +51,8 @@ def session(tmp_path_factory):
         mp.setenv("ROS_DOMAIN_ID", str(40 + os.getpid() % 50))
         mp.setenv("US_SCAN_RUN_DIR", str(path / "graphs"))
         specs = fault_graph_specs(path / "scenarios.json")
-        with scan_graph(path / "scenarios.json", path / "logs", "faults", 1.0, lockstep=False, specs=specs) as s:
+        with scan_graph(path / "scenarios.json", path / "logs", "faults", 1.0, lockstep=False, specs=specs,
+                        env=FAULT_GRAPH_ENV) as s:
             yield s
 
 

@@ -244,7 +244,7 @@ def run_faults(args: argparse.Namespace, fault_sets: list, scenarios: list, meth
     """
     from .graph_client import GraphError
     from .orchestrator import NodeDied
-    from .scan.fault_trials import fault_graph_specs, fault_trial
+    from .scan.fault_trials import FAULT_GRAPH_ENV, fault_graph_specs, fault_trial
     from .scan.faults import fault_table, fault_table_markdown, set_label
     from .scan.graph import scan_graph
     from .scan_cmd import outcome_line
@@ -269,7 +269,7 @@ def run_faults(args: argparse.Namespace, fault_sets: list, scenarios: list, meth
     try:
         specs = fault_graph_specs(args.scenarios.resolve(), args.real_time_factor)
         with scan_graph(args.scenarios, args.log_dir or out / "logs", args.name, args.real_time_factor,
-                        lockstep=False, specs=specs) as session:
+                        lockstep=False, specs=specs, env=FAULT_GRAPH_ENV) as session:
             hard_limit = session.hard_limit_n
             progress = _Progress(len(plan), args.no_progress)
             for faults, index, scenario, method in plan:

@@ -10,10 +10,19 @@ from rclpy.node import Node  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from us_common.parameters import ParameterError  # noqa: E402
-from us_common.ros.node_main import EXIT_REFUSED, EXIT_STOPPED, run_node  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from us_common.ros.node_main import EXECUTOR_ENV, EXECUTORS, EXIT_REFUSED, EXIT_STOPPED, run_node  # noqa: E402
 
 pytestmark = pytest.mark.ros
 WAIT_S = 30.0
+
+
+@pytest.fixture(autouse=True, params=sorted(EXECUTORS))
+def executor(request, monkeypatch):
+    """Every test runs on each executor `run_node` can spin (``$US_SCAN_EXECUTOR``)."""
+    monkeypatch.setenv(EXECUTOR_ENV, request.param)
+    return request.param
 
 
 class BusyNode(Node):
@@ -116,3 +125,53 @@ def test_a_signal_during_a_callback_stops_quietly_and_restores_the_handlers(sign
     assert signal.getsignal(signum) is before  # the process's own handlers are back
     out = capfd.readouterr()
     assert "Traceback" not in out.err + out.out and "Error" not in out.err + out.out
+
+
+class FloodNode(Node):
+    """A subscription whose callback fails on every message, and a service that always fails; a
+    timer publishes to the subscription, calls the service, and stops the context after 0.5 s."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("flood_test_node", **kwargs)
+        self.received, self.responses, self.started = 0, [], None
+        self.create_subscription(String, "/flood_test", self._fail, 10)
+        self.create_service(Trigger, "/flood_test/fail", self._fail_service)
+        self.pub = self.create_publisher(String, "/flood_test", 10)
+        self.client = self.create_client(Trigger, "/flood_test/fail")
+        self.create_timer(0.005, self._tick)
+
+    def _fail(self, _msg: String) -> None:
+        self.received += 1
+        raise RuntimeError("a message callback bug")
+
+    def _fail_service(self, _request, _response):
+        raise RuntimeError("a service bug")
+
+    def _tick(self) -> None:
+        now = self.get_clock().now().nanoseconds * 1e-9
+        self.started = self.started or now
+        self.pub.publish(String(data="x"))
+        if self.client.service_is_ready() and len(self.responses) < 3:
+            self.client.call_async(Trigger.Request()).add_done_callback(
+                lambda future: self.responses.append(future.result()))
+        if now - self.started > 0.5 and self.received > 20:
+            self.context.shutdown()
+
+
+def test_a_callback_that_fails_on_every_message_logs_one_line_per_second_and_a_failing_service_answers(capfd):
+    context = rclpy.Context()
+    nodes = []
+    assert run_node(lambda context: nodes.append(FloodNode(context=context)) or nodes[0], [], context=context,
+                    name="flood") == EXIT_STOPPED
+    err = capfd.readouterr().err
+    assert nodes[0].received > 20
+    assert 1 <= err.count("callback failed: RuntimeError('a message callback bug')") <= 2, err
+    assert "Traceback" not in err and "Error occurred at" not in err
+    assert nodes[0].responses and all(r.success is False for r in nodes[0].responses)
+
+
+def test_an_unknown_executor_refuses_to_start(monkeypatch, capfd):
+    monkeypatch.setenv(EXECUTOR_ENV, "turbo")
+    assert run_node(lambda context: FailingNode(context=context), [], context=rclpy.Context(),
+                    name="unknown") == EXIT_REFUSED
+    assert "unknown: refusing to start: US_SCAN_EXECUTOR='turbo': expected one of" in capfd.readouterr().err

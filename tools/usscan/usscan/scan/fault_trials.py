@@ -41,6 +41,13 @@ SPEC_LABELS = {"sim": "sim_node", "segmentation": "segmentation_node", "confiden
                "admittance": "admittance_node", "navigator": "navigator"}  # fault node name -> graph label
 
 
+#: the fault graph's nodes talk over loopback UDP only. Fast DDS 2.14's shared-memory transport
+#: does not recover from a reader killed with SIGKILL (eProsima/Fast-DDS#5469, #5053): here a
+#: killed navigator left the sim's or the relay's data to the others stuck (no /clock or no
+#: /us/features for minutes, in CI and, under load, on this machine), which no restart mends.
+FAULT_GRAPH_ENV = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+
+
 def fault_graph_specs(scenario_file: Path, real_time_factor: float = FAULT_REAL_TIME_FACTOR) -> list[NodeSpec]:
     """The scan graph free-running with the fault relay on its image, mask, features and F/T edges."""
     specs = graph_specs(scenario_file, real_time_factor, lockstep=False)

@@ -9,8 +9,9 @@ navigator's /sim/frame_done, so the outcome does not depend on the machine's spe
 """
 from __future__ import annotations
 
+import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -95,7 +96,8 @@ def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR,
 @contextmanager
 def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: float = REAL_TIME_FACTOR,
                wall_timeout_s: float = 600.0, lockstep: bool = True,
-               specs: list[NodeSpec] | None = None) -> Iterator[ScanSession]:
+               specs: list[NodeSpec] | None = None,
+               env: Mapping[str, str] | None = None) -> Iterator[ScanSession]:
     """Start the scan graph, wait until it is ready and yield a `ScanSession` on it.
 
     The graph is registered as ``name`` so another terminal can join it; it stops on the way out.
@@ -108,6 +110,8 @@ def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: 
         wall_timeout_s: the session's wall-clock deadline for each wait (s).
         lockstep: the sim's lockstep (`graph_specs`).
         specs: the nodes, instead of `graph_specs` (the fault graph, `fault_trials.fault_graph_specs`).
+        env: variables set for the nodes on top of this process's environment (the fault graph's
+            `fault_trials.FAULT_GRAPH_ENV`).
 
     Returns:
         A context manager yielding the session.
@@ -123,7 +127,7 @@ def scan_graph(scenario_file: Path, log_dir: Path, name: str, real_time_factor: 
     pace = f"lockstep, at most {real_time_factor:g}" if lockstep else f"free-running at {real_time_factor:g}"
     print(f"starting {len(specs)} nodes: {', '.join(s.label for s in specs)} ({pace} x real time; logs in {log_dir})",
           file=sys.stderr)
-    with registered(name) as record, Graph(specs, log_dir) as graph:
+    with registered(name) as record, Graph(specs, log_dir, env={**os.environ, **(env or {})}) as graph:
         print(join_hint(record.name), file=sys.stderr)
         with ScanSession(graph.check, wall_timeout_s) as session:
             session.graph = graph

@@ -6,26 +6,38 @@ invalid"), ``InvalidHandle``, ``ExternalShutdownException``, or pybind11 convers
 way through the shutdown, while ``context.ok()`` still says True. So `run_node` handles the two
 signals itself (in place of rclpy's handlers): the handler first marks the context as stopping,
 then shuts it down from another thread (never from inside the interrupted code, which may hold
-rclpy's locks). `quiet_shutdown` and the spin loop swallow errors only once the context is
-stopping or down; while it runs they stay errors. So a stop logs nothing alarming and exits 0,
-and a callback that fails in a running node is logged (throttled) without stopping the node.
+rclpy's locks). `quiet_shutdown`, the callback guard and the spin loop swallow errors only once the
+context is stopping or down; while it runs they stay errors. So a stop logs nothing alarming and
+exits 0, and a callback that fails in a running node is logged (throttled) without stopping the
+node: `run_node` wraps each subscription, timer and service callback in a guard before spinning
+(the executor would log every failure unthrottled, with a traceback, before re-raising it).
 
 Exit codes of `run_node`: 0 after a stop, 2 when the node refuses to start (an invalid
 parameter, a missing file: the message goes to stderr).
+
+The executor is rclpy's `EventsExecutor` (``rclpy.experimental``): it dispatches each message from
+the middleware's event queue in C++, where the `SingleThreadedExecutor` rebuilds a wait set in Python
+for every callback. A received message costs about 110 us of CPU against 440 us, and the scan graph
+moves about a thousand state-rate messages per sim second. ``US_SCAN_EXECUTOR=single`` picks the
+`SingleThreadedExecutor` instead (a fallback, should the experimental executor misbehave).
 """
 from __future__ import annotations
 
+import functools
+import os
 import signal
 import sys
 import threading
 from collections.abc import Callable, Iterator
+from typing import Any
 from contextlib import contextmanager
 from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -36,6 +48,8 @@ SPIN_TIMEOUT_S = 0.1
 ERROR_THROTTLE_S = 1.0
 EXIT_STOPPED = 0
 EXIT_REFUSED = 2
+EXECUTOR_ENV = "US_SCAN_EXECUTOR"
+EXECUTORS: dict[str, Callable[..., Executor]] = {"events": EventsExecutor, "single": SingleThreadedExecutor}
 
 
 @contextmanager
@@ -109,6 +123,7 @@ def run_node(make_node: Callable[..., Node], args: list[str] | None = None, *,
 
 def _run(make_node: Callable[..., Node], context: Context, label: str) -> int:
     try:
+        executor_class = executor_for(os.environ.get(EXECUTOR_ENV))
         node = make_node(context=context)
     except (ValueError, OSError) as exc:
         if not running(context):  # stopped while starting
@@ -120,7 +135,8 @@ def _run(make_node: Callable[..., Node], context: Context, label: str) -> int:
         if running(context):
             raise
         return EXIT_STOPPED
-    executor = SingleThreadedExecutor(context=context)
+    guard_callbacks(node)
+    executor = executor_class(context=context)
     executor.add_node(node)
     try:
         _spin(node, executor, context)
@@ -131,7 +147,49 @@ def _run(make_node: Callable[..., Node], context: Context, label: str) -> int:
     return EXIT_STOPPED
 
 
-def _spin(node: Node, executor: SingleThreadedExecutor, context: Context) -> None:
+def guard_callbacks(node: Node) -> None:
+    """Wrap every subscription, timer and service callback ``node`` has now in `guarded`.
+
+    A failing service callback answers with the default response (std_srvs/Trigger: success false).
+    """
+    for entity in (*node.subscriptions, *node.timers):
+        entity.callback = guarded(node, entity.callback)
+    for service in node.services:
+        service.callback = guarded(node, service.callback, fallback=lambda _request, response: response)
+
+
+def guarded(node: Node, callback: Callable[..., Any],
+            fallback: Callable[..., Any] | None = None) -> Callable[..., Any]:
+    """``callback``, with what it raises handled: logged (throttled to one line per `ERROR_THROTTLE_S`)
+    while the context runs, swallowed once the stop has begun; then ``fallback(*args)`` (or None) is
+    returned. KeyboardInterrupt passes.
+    """
+
+    @functools.wraps(callback)
+    def call(*args: Any) -> Any:
+        try:
+            return callback(*args)
+        except Exception as exc:  # noqa: BLE001 - a failing callback must not stop the node
+            if running(node.context):
+                node.get_logger().error(f"callback failed: {exc!r}", throttle_duration_sec=ERROR_THROTTLE_S)
+            return fallback(*args) if fallback is not None else None
+
+    return call
+
+
+def executor_for(choice: str | None) -> Callable[..., Executor]:
+    """The executor class a node spins on: `EXECUTORS` [``choice``]; ``events`` when None or empty.
+
+    Raises:
+        ValueError: ``choice`` names no executor (the node refuses to start).
+    """
+    choice = choice or "events"
+    if choice not in EXECUTORS:
+        raise ValueError(f"{EXECUTOR_ENV}={choice!r}: expected one of {', '.join(EXECUTORS)}")
+    return EXECUTORS[choice]
+
+
+def _spin(node: Node, executor: Executor, context: Context) -> None:
     while running(context):
         try:
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
