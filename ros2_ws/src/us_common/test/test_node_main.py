@@ -12,7 +12,8 @@ from std_msgs.msg import String  # noqa: E402
 from us_common.parameters import ParameterError  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from us_common.ros.node_main import EXECUTOR_ENV, EXECUTORS, EXIT_REFUSED, EXIT_STOPPED, run_node  # noqa: E402
+from us_common.ros.node_main import (EXECUTOR_ENV, EXECUTORS, EXIT_REFUSED, EXIT_STOPPED, guarded,  # noqa: E402
+                                     run_node)
 
 pytestmark = pytest.mark.ros
 WAIT_S = 30.0
@@ -175,3 +176,35 @@ def test_an_unknown_executor_refuses_to_start(monkeypatch, capfd):
     assert run_node(lambda context: FailingNode(context=context), [], context=rclpy.Context(),
                     name="unknown") == EXIT_REFUSED
     assert "unknown: refusing to start: US_SCAN_EXECUTOR='turbo': expected one of" in capfd.readouterr().err
+
+
+class CallingNode(Node):
+    """Calls its own service; the call's done callback (an executor task) raises, wrapped in `guarded`."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("calling_test_node", **kwargs)
+        self.create_service(Trigger, "/calling_test/ok", lambda _request, response: response)
+        self.client = self.create_client(Trigger, "/calling_test/ok")
+        self.calls, self.done = 0, 0
+        self.create_timer(0.01, self._tick)
+
+    def _on_done(self, _future) -> None:
+        self.done += 1
+        raise RuntimeError("a done-callback bug")
+
+    def _tick(self) -> None:
+        if self.done >= 2:
+            self.context.shutdown()
+        elif self.client.service_is_ready() and self.calls < 2:
+            self.calls += 1
+            self.client.call_async(Trigger.Request()).add_done_callback(guarded(self, self._on_done))
+
+
+def test_a_guarded_done_callback_that_raises_is_logged_and_the_node_lives(capfd):
+    # unguarded, rclpy 7.1.6's EventsExecutor dies of it (SIGSEGV, ros2/rclpy#1641)
+    context = rclpy.Context()
+    nodes = []
+    assert run_node(lambda context: nodes.append(CallingNode(context=context)) or nodes[0], [], context=context,
+                    name="calling") == EXIT_STOPPED
+    assert nodes[0].done == 2
+    assert "callback failed: RuntimeError('a done-callback bug')" in capfd.readouterr().err

@@ -63,7 +63,7 @@ from std_srvs.srv import Trigger
 from us_common.parameters import ParameterError, ParameterSpec
 from us_common.ros import frame_done, qos
 from us_common.ros.conversions import fill_pose, image_stamp_ns, labelled_array, pose_from_msg, set_stamp
-from us_common.ros.node_main import node_main, quiet_shutdown
+from us_common.ros.node_main import guarded, node_main, quiet_shutdown
 from us_common.ros.parameters import NodeParameters
 from us_promp_core import IntervalIProMP, IProMP, load_model
 from us_promp_core.navigation import (Confidence, Features, MachineConfig, NavigatorConfig, NavigatorOutput,
@@ -445,13 +445,16 @@ class NavigatorNode(Node):
         future = client.call_async(Trigger.Request())
 
         def done(f) -> None:
-            result = f.result()
+            try:
+                result = f.result()
+            except Exception as exc:  # noqa: BLE001 - a failed call is a refusal
+                result = Trigger.Response(success=False, message=repr(exc))
             if result is None or not result.success:
                 self.get_logger().error(f"{client.srv_name} failed: {getattr(result, 'message', 'no answer')}")
                 if mode == "tracking":
                     self.core.stop(self._now())
 
-        future.add_done_callback(done)
+        future.add_done_callback(guarded(self, done))  # an executor task: one that raises kills the process
 
     # ------------------------------------------------------------------ the cycle
     def _on_timer(self) -> None:

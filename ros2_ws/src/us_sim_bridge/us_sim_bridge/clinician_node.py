@@ -37,7 +37,7 @@ from std_srvs.srv import Trigger
 from us_common.geometry import Pose
 from us_common.ros import qos
 from us_common.ros.conversions import fill_wrench, pose_from_msg, set_stamp
-from us_common.ros.node_main import node_main, quiet_shutdown
+from us_common.ros.node_main import guarded, node_main, quiet_shutdown
 from us_common.ros.parameters import NodeParameters
 
 from .clinician import Clinician, ControllerView, HandCommand, Phase, controller_view, image_shows_centred, \
@@ -178,7 +178,8 @@ class ClinicianNode(Node):
         """Ask the controller for hand guiding once its service is there (while preparing)."""
         if self._mode_pending and self.mode_client.service_is_ready():
             self._mode_pending = False
-            self.mode_client.call_async(Trigger.Request()).add_done_callback(self._on_mode_set)
+            # an executor task: one that raises would kill the process (rclpy's EventsExecutor)
+            self.mode_client.call_async(Trigger.Request()).add_done_callback(guarded(self, self._on_mode_set))
 
     def _on_mode_set(self, future) -> None:
         try:
@@ -186,8 +187,8 @@ class ClinicianNode(Node):
         except Exception as exc:  # noqa: BLE001 - a failed call is reported, the state machine times out
             self._error(f"setting the controller mode failed: {exc!r}")
             return
-        if not response.success:
-            self._error(f"the controller refused hand guiding: {response.message}")
+        if response is None or not response.success:
+            self._error(f"the controller refused hand guiding: {getattr(response, 'message', 'no answer')}")
 
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         why = self._start()
