@@ -38,7 +38,7 @@ from std_srvs.srv import Trigger
 
 from us_common.robot_description import panda_probe_urdf_path
 from us_common.ros import qos
-from us_common.ros.conversions import wrench_to_array
+from us_common.ros.conversions import stamp_ns, wrench_to_array
 from us_common.ros.frame_done import stamped_command
 from us_common.ros.node_main import node_main, quiet_shutdown
 from us_common.ros.parameters import NodeParameters
@@ -151,7 +151,7 @@ class AdmittanceNode(Node):
 
     def _hold_for_cycle(self, pending: dict, msg: JointState | WrenchStamped) -> None:
         """Lockstep: keep a sample by its stamp until its pair is in, then run the cycles now due."""
-        pending[_stamp_ns(msg.header.stamp)] = msg
+        pending[stamp_ns(msg.header)] = msg
         self._lockstep_cycles()
 
     def _lockstep_cycles(self) -> None:
@@ -174,8 +174,8 @@ class AdmittanceNode(Node):
                 pending.pop(stamp, None)
 
     def _on_target(self, msg: PoseStamped) -> None:
-        if self.params.lockstep and _stamp_ns(msg.header.stamp) > self._state_ns >= 0:
-            self._due_targets.append((_stamp_ns(msg.header.stamp), msg))
+        if self.params.lockstep and stamp_ns(msg.header) > self._state_ns >= 0:
+            self._due_targets.append((stamp_ns(msg.header), msg))
             return
         self._take_target(msg)
 
@@ -237,10 +237,6 @@ class AdmittanceNode(Node):
             if self.context.ok():
                 self.publish_zero()
         super().destroy_node()
-
-
-def _stamp_ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def status_message(out: ControlOutput) -> DiagnosticStatus:
