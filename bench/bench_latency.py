@@ -59,6 +59,8 @@ def main() -> None:
                     outcomes.append(f"{outcome.reason if not outcome.success else 'success'}")
                 ms, wall_ms, cs = (np.array(v, float) * 1e3 for v in (latencies, walls, computes))
                 compute = np.nanpercentile(cs, [50, 95]) if np.isfinite(cs).any() else (np.nan, np.nan)  # servo: none
+                if not wall_ms.size:
+                    raise SystemExit(f"{method}: the wall-clock probe paired no decision with its image and target")
                 rows.append((method, len(wall_ms), *np.percentile(wall_ms, [50, 95]), len(ms),
                              *np.nanpercentile(ms, [50, 95]), *compute, outcomes))
     print(f"image-to-target latency, free-running scan graph at {args.real_time_factor:g} x real time, "

@@ -13,6 +13,7 @@ from sensor_msgs.msg import Image  # noqa: E402
 
 from us_common.ros import qos  # noqa: E402
 from us_common.ros.conversions import set_stamp  # noqa: E402
+from usscan.scan.graph import NAVIGATOR  # noqa: E402
 from usscan.scan.wall_latency import Observed, WallLatencyProbe, image_stamp_ns, latencies_s  # noqa: E402
 
 
@@ -58,7 +59,7 @@ def test_the_probe_measures_the_wall_time_from_an_image_to_its_target():
                 images.publish(image)
                 time.sleep(0.02)  # the "navigator" takes 20 ms
                 targets.publish(PoseStamped())
-                status.publish(DiagnosticStatus(name="promp_navigator", values=[
+                status.publish(DiagnosticStatus(name=NAVIGATOR, values=[
                     KeyValue(key="state", value="scanning"), KeyValue(key="image_stamp_s", value=f"{k * 0.033:.9f}")]))
                 time.sleep(0.02)
             deadline = time.monotonic() + 5.0

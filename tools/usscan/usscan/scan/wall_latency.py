@@ -25,7 +25,8 @@ from sensor_msgs.msg import Image
 
 from us_common.ros import qos
 
-NAVIGATOR = "promp_navigator"
+from .graph import NAVIGATOR
+
 
 
 def image_stamp_ns(serialized: bytes) -> int:
