@@ -169,16 +169,19 @@ class GraphClient:
             self._publishers[key] = self.node.create_publisher(msg_type, topic, qos)
         return self._publishers[key]
 
-    def watch(self, msg_type: type, topic: str, qos: QoSProfile, on_message: Callable[[Any], None]) -> None:
+    def watch(self, msg_type: type, topic: str, qos: QoSProfile, on_message: Callable[..., None],
+              raw: bool = False) -> None:
         """Subscribe ``on_message`` (it runs on the spinning thread).
 
         Args:
             msg_type: the message class.
             topic: the topic.
             qos: the QoS profile.
-            on_message: called with each message.
+            on_message: called with each message; one that takes two arguments also gets rclpy's
+                message info (a dict: ``source_timestamp``, ``received_timestamp``, ... in ns).
+            raw: hand over the serialized bytes instead of the message.
         """
-        self.node.create_subscription(msg_type, topic, on_message, qos)
+        self.node.create_subscription(msg_type, topic, on_message, qos, raw=raw)
 
     def close(self) -> None:
         """Stop spinning and shut the context down."""

@@ -17,14 +17,13 @@ import threading
 from dataclasses import dataclass, field
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Image
 
 from us_common.ros import qos
 
+from ..graph_client import GraphClient
 from .graph import NAVIGATOR
 
 
@@ -71,34 +70,19 @@ def latencies_s(observed: Observed) -> np.ndarray:
 
 
 class WallLatencyProbe:
-    """A node on its own context (an executor thread) recording `Observed`; use as a context manager.
+    """A `GraphClient` recording `Observed`; use as a context manager.
 
     `take` returns what was seen since the last `take` and starts afresh (one window per scan).
     """
 
     def __init__(self, name: str = "wall_latency_probe") -> None:
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(name, context=self.context, enable_rosout=False)
+        self.client = GraphClient(name)
         self._lock = threading.Lock()
         self._observed = Observed()
         self._last_image_ns: int | None = None
-        self.node.create_subscription(Image, "/us/image", self._on_image, qos.SENSOR, raw=True)
-        self.node.create_subscription(PoseStamped, "/scan/target_pose", self._on_target, qos.RELIABLE)
-        self.node.create_subscription(DiagnosticStatus, "/scan/status", self._on_status, qos.RELIABLE)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, name=f"{name}_spin", daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.1)
-            except Exception:  # noqa: BLE001 - shutting down
-                if not self.context.ok():
-                    return
-                raise
+        self.client.watch(Image, "/us/image", qos.SENSOR, self._on_image, raw=True)
+        self.client.watch(PoseStamped, "/scan/target_pose", qos.RELIABLE, self._on_target)
+        self.client.watch(DiagnosticStatus, "/scan/status", qos.RELIABLE, self._on_status)
 
     def _on_image(self, serialized: bytes, info: dict) -> None:
         with self._lock:
@@ -128,9 +112,7 @@ class WallLatencyProbe:
         return observed
 
     def close(self) -> None:
-        self.context.try_shutdown()
-        self._thread.join(timeout=2.0)
-        self.executor.shutdown(timeout_sec=1.0)
+        self.client.close()
 
     def __enter__(self) -> "WallLatencyProbe":
         return self
