@@ -37,7 +37,10 @@ import rclpy
 from rclpy.context import Context
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
-from rclpy.experimental import EventsExecutor
+try:
+    from rclpy.experimental import EventsExecutor
+except ImportError:  # an rclpy without it (older than Jazzy's 7.1.x): the SingleThreadedExecutor
+    EventsExecutor = None
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -49,7 +52,9 @@ ERROR_THROTTLE_S = 1.0
 EXIT_STOPPED = 0
 EXIT_REFUSED = 2
 EXECUTOR_ENV = "US_SCAN_EXECUTOR"
-EXECUTORS: dict[str, Callable[..., Executor]] = {"events": EventsExecutor, "single": SingleThreadedExecutor}
+EXECUTORS: dict[str, Callable[..., Executor]] = {"single": SingleThreadedExecutor} | (
+    {"events": EventsExecutor} if EventsExecutor is not None else {})
+DEFAULT_EXECUTOR = "events" if "events" in EXECUTORS else "single"
 
 
 @contextmanager
@@ -178,12 +183,12 @@ def guarded(node: Node, callback: Callable[..., Any],
 
 
 def executor_for(choice: str | None) -> Callable[..., Executor]:
-    """The executor class a node spins on: `EXECUTORS` [``choice``]; ``events`` when None or empty.
+    """The executor class a node spins on: `EXECUTORS` [``choice``]; `DEFAULT_EXECUTOR` when None or empty.
 
     Raises:
         ValueError: ``choice`` names no executor (the node refuses to start).
     """
-    choice = choice or "events"
+    choice = choice or DEFAULT_EXECUTOR
     if choice not in EXECUTORS:
         raise ValueError(f"{EXECUTOR_ENV}={choice!r}: expected one of {', '.join(EXECUTORS)}")
     return EXECUTORS[choice]
