@@ -249,7 +249,8 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-main = node_main(RecorderNode, "recorder_node")
+# its callbacks take rclpy's message info, which the EventsExecutor does not hand over (rclpy 7.1.6)
+main = node_main(RecorderNode, "recorder_node", executor="single")
 
 if __name__ == "__main__":
     sys.exit(main())

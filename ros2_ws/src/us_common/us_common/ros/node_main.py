@@ -19,7 +19,11 @@ The executor is rclpy's `EventsExecutor` (``rclpy.experimental``): it dispatches
 the middleware's event queue in C++, where the `SingleThreadedExecutor` rebuilds a wait set in Python
 for every callback. A received message costs about 110 us of CPU against 440 us, and the scan graph
 moves about a thousand state-rate messages per sim second. ``US_SCAN_EXECUTOR=single`` picks the
-`SingleThreadedExecutor` instead (a fallback, should the experimental executor misbehave).
+`SingleThreadedExecutor` instead (a fallback, should the experimental executor misbehave). A node
+whose callbacks take rclpy's message info (the recorder: serialized messages with their receive
+times) needs the `SingleThreadedExecutor` and says so (``node_main(..., executor="single")``): rclpy
+7.1.6's EventsExecutor does not hand the message info over (it calls the callback with the message
+alone, or fails inside for a raw subscription).
 """
 from __future__ import annotations
 
@@ -103,7 +107,7 @@ def _handle_stop_signals(context: Context) -> Callable[[], None]:
 
 
 def run_node(make_node: Callable[..., Node], args: list[str] | None = None, *,
-             context: Context | None = None, name: str | None = None) -> int:
+             context: Context | None = None, name: str | None = None, executor: str | None = None) -> int:
     """Run one node until its context shuts down; returns the exit code.
 
     Args:
@@ -112,6 +116,8 @@ def run_node(make_node: Callable[..., Node], args: list[str] | None = None, *,
         args: command-line arguments (``--ros-args ...``); None: ``sys.argv``.
         context: the context to init and spin on; None: rclpy's default context.
         name: the executable's name for messages; None: from ``sys.argv[0]``.
+        executor: the `EXECUTORS` key the node needs (it wins over ``$US_SCAN_EXECUTOR``); None:
+            ``$US_SCAN_EXECUTOR``, else `DEFAULT_EXECUTOR`.
 
     The node's ``destroy_node`` is called on the way out (nodes with threads stop them there).
     A callback that raises while the context is up is logged and the node keeps spinning.
@@ -121,14 +127,14 @@ def run_node(make_node: Callable[..., Node], args: list[str] | None = None, *,
     rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     restore_signals = _handle_stop_signals(context)
     try:
-        return _run(make_node, context, label)
+        return _run(make_node, context, label, executor)
     finally:
         restore_signals()
 
 
-def _run(make_node: Callable[..., Node], context: Context, label: str) -> int:
+def _run(make_node: Callable[..., Node], context: Context, label: str, executor: str | None) -> int:
     try:
-        executor_class = executor_for(os.environ.get(EXECUTOR_ENV))
+        executor_class = executor_for(executor or os.environ.get(EXECUTOR_ENV))
         node = make_node(context=context)
     except (ValueError, OSError) as exc:
         if not running(context):  # stopped while starting
@@ -211,19 +217,21 @@ def _destroy(node: Node) -> None:
         node.destroy_node()  # the node's own threads stop here
 
 
-def node_main(make_node: Callable[..., Node], name: str) -> Callable[[list[str] | None], int]:
+def node_main(make_node: Callable[..., Node], name: str,
+              executor: str | None = None) -> Callable[[list[str] | None], int]:
     """A ``main(args=None) -> exit code`` for ``make_node``, for the package's console script.
 
     Args:
         make_node: builds the node (called by `run_node`).
         name: the executable's name (for messages and the entry point's docstring).
+        executor: the executor the node needs (`run_node`); None: the default.
 
     Returns:
         The entry point: runs the node until it is stopped and returns the exit code.
     """
 
     def main(args: list[str] | None = None) -> int:
-        return run_node(make_node, args, name=name)
+        return run_node(make_node, args, name=name, executor=executor)
 
     main.__doc__ = f"Entry point of the ``{name}`` executable: run the node until it is stopped."
     return main
