@@ -436,6 +436,12 @@ class NavigatorNode(Node):
         response.success, response.message = True, "idle"
         return response
 
+    def _controller_ready(self) -> bool:
+        """True when the controller's mode services are discovered (or the node does not switch modes):
+        a /scan/start now can put the controller in tracking."""
+        return not self.parameters.values["set_controller_mode"] or (
+            self.tracking_client.service_is_ready() and self.hold_client.service_is_ready())
+
     def _request_mode(self, client, mode: str) -> None:
         if not self.parameters.values["set_controller_mode"]:
             return
@@ -526,7 +532,8 @@ class NavigatorNode(Node):
         """/scan/status for a decision made at ``now`` (s, node clock; with the lockstep the image's stamp)."""
         level = DiagnosticStatus.WARN if out.state is ScanState.FAILED else DiagnosticStatus.OK
         values = out.status_values() + [("method", self.method), ("image_latency_s", f"{self._image_latency:.6g}"),
-                                        ("image_stamp_s", f"{self._used_image_stamp:.9f}"), ("time_s", f"{now:.9f}")]
+                                        ("image_stamp_s", f"{self._used_image_stamp:.9f}"), ("time_s", f"{now:.9f}"),
+                                        ("controller_ready", str(self._controller_ready()).lower())]
         self.status_pub.publish(DiagnosticStatus(level=level, name=self.get_name(), message=out.state.value,
                                                  hardware_id="navigator",
                                                  values=[KeyValue(key=k, value=v) for k, v in values]))

@@ -199,6 +199,10 @@ class ScanSession:
         c.wait(lambda: self.moments_seen > 0, "/us/confidence_moment from the confidence node", timeout_s)
         c.wait(lambda: bool(self.controller), "/scan/status from the admittance controller", timeout_s)
         c.wait(lambda: bool(self.navigator), "/scan/status from the navigator", timeout_s)
+        # a restarted navigator must see the controller's mode services before a start (else it
+        # cannot switch the controller to tracking; seen in CI over UDP discovery)
+        c.wait(lambda: self.navigator.get("controller_ready", "true") == "true",
+               "the navigator to see the controller's mode services", timeout_s)
         for service in ("/sim/reset", "/admittance/reset", "/scan/start", "/scan/stop", f"/{NAVIGATOR}/reset"):
             c.wait(c.client(Trigger, service).service_is_ready, f"the service {service}", timeout_s)
         self.read_controller_limits()
