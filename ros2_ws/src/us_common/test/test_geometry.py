@@ -31,3 +31,18 @@ def test_quaternion_round_trip_and_bad_input():
     for position, quaternion in (([0, 0], [0, 0, 0, 1]), ([0, 0, np.nan], [0, 0, 0, 1]), ([0, 0, 0], [0, 0, 0, 0])):
         with pytest.raises(ValueError):
             Pose.from_quaternion(position, quaternion)
+
+
+def test_quaternion_conversions_agree_with_scipy_sign_included():
+    """The scalar conversions give scipy's quaternion (the same of the two signs) and matrix, on random
+    rotations and on the half turns where Markley's method changes branch."""
+    from us_common.geometry import matrix_to_quaternion, quaternion_to_matrix
+
+    rotations = Rotation.random(2000, random_state=5)
+    half_turns = Rotation.from_rotvec(np.pi * np.vstack([np.eye(3), np.ones((1, 3)) / np.sqrt(3)]))
+    quarter_turns = Rotation.from_rotvec(np.pi / 2 * np.eye(3))  # the trace ties a diagonal element
+    near_half = Rotation.from_rotvec((np.pi - 1e-7) * np.eye(3))
+    for matrix in np.concatenate([rotations.as_matrix(), half_turns.as_matrix(), quarter_turns.as_matrix(), near_half.as_matrix(), [np.eye(3)]]):
+        np.testing.assert_allclose(matrix_to_quaternion(matrix), Rotation.from_matrix(matrix).as_quat(), atol=1e-12)
+    for q in rotations.as_quat() * np.linspace(0.1, 10.0, len(rotations))[:, None]:  # any non-zero norm
+        np.testing.assert_allclose(quaternion_to_matrix(q), Rotation.from_quat(q).as_matrix(), atol=1e-12)

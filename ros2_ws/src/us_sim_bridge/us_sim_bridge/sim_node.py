@@ -158,9 +158,10 @@ class SimNode(Node):
         fill_wrench(self._wrench_msg.wrench, state.wrench)
         self.wrench_pub.publish(self._wrench_msg)
         set_stamp(self._pose_msg.header, ns)
-        fill_pose(self._pose_msg.pose, state.probe_pose)
+        quaternion = state.probe_pose.quaternion()
+        fill_pose(self._pose_msg.pose, state.probe_pose, quaternion)
         self.pose_pub.publish(self._pose_msg)
-        row = np.concatenate([[ns * 1e-9], state.probe_pose.position, state.probe_pose.quaternion(), state.wrench])
+        row = np.concatenate([[ns * 1e-9], state.probe_pose.position, quaternion, state.wrench])
         with self._rows_lock:
             self._state_rows.append(row)
             full = len(self._state_rows) >= state_log.MAX_ROWS

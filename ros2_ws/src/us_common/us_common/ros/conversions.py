@@ -153,19 +153,20 @@ def stamp_key(header: Header) -> tuple[int, int]:
     return header.stamp.sec, header.stamp.nanosec
 
 
-def fill_pose(msg: PoseMsg, pose: Pose) -> PoseMsg:
+def fill_pose(msg: PoseMsg, pose: Pose, quaternion: Sequence[float] | None = None) -> PoseMsg:
     """Write a `Pose` into a geometry_msgs/Pose.
 
     Args:
         msg: the geometry_msgs/Pose to fill.
         pose: the pose (m).
+        quaternion: ``pose.quaternion()`` when the caller has it already (x, y, z, w).
 
     Returns:
         ``msg``.
     """
     msg.position.x, msg.position.y, msg.position.z = (float(v) for v in pose.position)
     o = msg.orientation
-    o.x, o.y, o.z, o.w = (float(v) for v in pose.quaternion())
+    o.x, o.y, o.z, o.w = (float(v) for v in (pose.quaternion() if quaternion is None else quaternion))
     return msg
 
 
