@@ -181,7 +181,7 @@ def test_lockstep_decides_once_per_complete_image_on_the_pose_of_its_time():
     rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
     node = NavigatorNode(context=context, parameter_overrides=[
         Parameter("lockstep", value=True), Parameter("lockstep_latency_s", value=0.05),
-        Parameter("set_controller_mode", value=False)])
+        Parameter("lockstep_lagged_inputs", value=""), Parameter("set_controller_mode", value=False)])
     sent: dict[str, list] = {"done": [], "target": [], "status": []}
     node._done._pub.publish = sent["done"].append
     node.target_pub.publish = sent["target"].append
@@ -291,7 +291,8 @@ def test_lockstep_waits_for_the_features_of_the_image_and_takes_an_earlier_image
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
     node = NavigatorNode(context=context, parameter_overrides=[
-        Parameter("lockstep", value=True), Parameter("set_controller_mode", value=False)])
+        Parameter("lockstep", value=True), Parameter("lockstep_lagged_inputs", value=""),
+        Parameter("set_controller_mode", value=False)])
     done: list = []
     node._done._pub.publish = done.append
     node.status_pub.publish = lambda m: None
@@ -333,4 +334,67 @@ def test_lockstep_waits_for_the_features_of_the_image_and_takes_an_earlier_image
         assert len(done) == 3 and done[-1].stamp.nanosec == fourth % 1_000_000_000  # the newest image decides
     finally:
         node.destroy_node()
+        context.try_shutdown()
+
+
+@pytest.mark.ros
+def test_lockstep_with_the_confidence_lagged_waits_for_its_done_of_the_image_before():
+    """The default: the confidence node has two image periods (an image waits for its done with the image
+    before it), and an image takes the moment of the image two before it (whose done came before the
+    last decision), so the run does not depend on when the moments come."""
+    from us_promp_core.navigator_node import NavigatorNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    node = NavigatorNode(context=context, parameter_overrides=[
+        Parameter("lockstep", value=True), Parameter("set_controller_mode", value=False)])
+    assert node.parameters.values["lockstep_lagged_inputs"] == "confidence"
+    done: list = []
+    node._done._pub.publish = done.append
+    node.status_pub.publish = lambda m: None
+    node.target_pub.publish = lambda m: None
+    seen: list = []
+    observe = node.core.observe_confidence
+    node.core.observe_confidence = lambda c: (seen.append(round(c.stamp_s, 9)), observe(c))
+    try:
+        images = [1_000_000_000 + k * 33_333_333 for k in range(6)]
+        for k, ns in enumerate(images):
+            msg = PoseStamped()
+            msg.header.frame_id, msg.header.stamp = "world", _stamp(ns)
+            fill_pose(msg.pose, START)
+            node._on_pose(msg)
+            node._on_features(labelled_array(FEATURE_LABELS, [2e-4, 0.004, 0.02, 1.0], image_stamp_ns=ns))
+            node._on_frame_done(Header(stamp=_stamp(ns), frame_id="segmentation"))
+            if k > 0:  # the confidence node answers the image before only now (its map took long)
+                assert len(done) == k  # not decided before the confidence node is done with the image before
+                node._on_confidence(labelled_array(MOMENT_LABELS, [1.0, 0.1, 0.6], image_stamp_ns=images[k - 1]))
+                node._on_frame_done(Header(stamp=_stamp(images[k - 1]), frame_id="confidence"))
+            assert len(done) == k + 1 and done[-1].stamp.nanosec == ns % 1_000_000_000
+        # image k decides on the moment of image k - 2 (none for the first two)
+        assert seen == [round(images[k - 2] * 1e-9, 9) for k in range(2, 6)]
+        # a done from the confidence node ahead of segmentation does not let an image through early
+        node._on_frame_done(Header(stamp=_stamp(images[-1] + 33_333_333), frame_id="confidence"))
+        assert len(done) == 6
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("inputs, lagged, message", [
+    ("segmentation,confidence", "clinician", "not among lockstep_inputs"),
+    ("confidence", "confidence", "at least one of lockstep_inputs"),
+])
+def test_lagged_inputs_must_be_some_of_the_inputs(inputs, lagged, message):
+    from us_common.parameters import ParameterError
+    from us_promp_core.navigator_node import NavigatorNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    try:
+        with pytest.raises(ParameterError, match=message):
+            NavigatorNode(context=context, parameter_overrides=[
+                Parameter("lockstep", value=True), Parameter("lockstep_inputs", value=inputs),
+                Parameter("lockstep_lagged_inputs", value=lagged)])
+    finally:
         context.try_shutdown()

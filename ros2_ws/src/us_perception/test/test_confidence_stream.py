@@ -94,6 +94,36 @@ def test_the_newest_frame_replaces_one_no_worker_has_taken():
     assert mapper.closed
 
 
+def test_when_idle_runs_after_the_maps_in_work_and_at_once_when_none_is():
+    """A report about a frame not mapped (the lockstep's done) never overtakes an earlier frame's map."""
+    mapper, rec = GatedMapper(), Recorder()
+    release, failing = mapper.gate(1.0), mapper.gate(-1.0)
+    stream = stream_with([mapper], rec)
+    try:
+        stream.when_idle(lambda: rec.publish("idle", "now", frame(0.0)))  # nothing in work: on this thread
+        assert rec.published == [("idle", "now", 0.0)]
+        stream.submit(1, "a", frame(1.0))
+        assert mapper.started[1.0].wait(WAIT_S)  # frame 1 on the worker
+        stream.when_idle(lambda: rec.publish("idle", "after a", frame(0.0)))
+        stream.when_idle(lambda: 1 / 0)  # a failing callback is reported, the next still runs
+        stream.when_idle(lambda: rec.publish("idle", "second", frame(0.0)))
+        assert len(rec.published) == 1
+        release.set()
+        rec.wait(lambda: len(rec.published) == 4)
+        assert [tag for _, tag, _ in rec.published] == ["now", "a", "after a", "second"]
+        assert any("ZeroDivisionError" in e for e in rec.errors)
+        stream.submit(2, "bad", frame(-1.0))  # a frame the mapper refuses still ends its work
+        assert mapper.started[-1.0].wait(WAIT_S)
+        stream.when_idle(lambda: rec.publish("idle", "after bad", frame(0.0)))
+        failing.set()
+        rec.wait(lambda: len(rec.published) == 5)
+        assert rec.published[-1][1] == "after bad" and any("negative frame" in e for e in rec.errors)
+    finally:
+        release.set()
+        failing.set()
+        stream.close()
+
+
 def test_a_map_older_than_one_published_is_dropped():
     mapper, rec = GatedMapper(), Recorder()
     release = mapper.gate(1.0)

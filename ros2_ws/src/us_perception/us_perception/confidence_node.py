@@ -98,7 +98,7 @@ class ConfidenceNode(Node):
 
     def _on_image(self, msg: Image) -> None:
         if not self._rate.take(stamp_ns(msg.header) * 1e-9):
-            self._done.publish(msg.header.stamp)
+            self._done_after_maps(msg.header.stamp)
             return
         try:
             image = image_from_msg(msg)
@@ -106,9 +106,19 @@ class ConfidenceNode(Node):
         except ValueError as exc:
             self._dropped += 1
             self._log_error(f"dropped a bad /us/image frame ({self._dropped} so far): {exc}")
-            self._done.publish(msg.header.stamp)
+            self._done_after_maps(msg.header.stamp)
             return
         self.stream.submit(stamp_key(msg.header), (msg.header, contact), image)
+
+    def _done_after_maps(self, stamp) -> None:
+        """Lockstep: /sim/frame_done for a frame not mapped, once the maps in work are out (never before
+        an earlier frame's moment: a consumer takes a done as every earlier frame's too)."""
+        if self._done.enabled:
+            self.stream.when_idle(lambda: self._publish_done(stamp))
+
+    def _publish_done(self, stamp) -> None:
+        with quiet_shutdown(self.context):
+            self._done.publish(stamp)
 
     def _publish(self, _key: object, tag: tuple[Any, ContactExtent], conf: np.ndarray) -> None:
         """Runs on a stream worker thread, in arrival order; ``tag`` is the frame's header and contact."""

@@ -9,7 +9,8 @@ Subscribes: ``/us/features`` (std_msgs/Float32MultiArray, labelled area_m2, cent
 centroid_depth_m, visible), ``/us/confidence_moment`` (labelled moment, moment_normalised,
 mean_confidence and, when present, uncoupled_left, uncoupled_right), ``/probe/pose`` (geometry_msgs/PoseStamped, ``world``, newest only),
 ``/scan/status`` (the controller's fault and mode, by ``controller_status_name``), ``/us/mask`` (only its
-header: the stamp of the image the next features come from: their age for the staleness rule, and the latency).
+header: the stamp of the image the next features come from: their age for the staleness rule, and the latency;
+not with the lockstep, where the features carry their image's stamp).
 Publishes: ``/scan/target_pose`` (geometry_msgs/PoseStamped, ``world``) at each new image and every
 ``1 / publish_rate_hz`` s of the node clock (sim time in simulation) while the core has a target;
 ``/scan/predicted_path`` (nav_msgs/Path, ``world``) and ``/scan/alpha`` (Float32MultiArray labelled
@@ -106,10 +107,14 @@ SPECS: tuple[ParameterSpec, ...] = (
                   "publish /sim/frame_done (the sim's lockstep)"),
     ParameterSpec("lockstep_inputs", "segmentation,confidence", "comma-separated nodes whose /sim/frame_done "
                   "completes an image (lockstep)"),
+    ParameterSpec("lockstep_lagged_inputs", "confidence", "comma-separated lockstep_inputs whose answer only a later "
+                  "image uses (the confidence moment: an image takes an earlier image's): an image waits for their "
+                  "done with the image before it, so they have two image periods to answer (lockstep)"),
     ParameterSpec("lockstep_latency_s", 1.0 / 30.0, "lockstep: a target takes effect this long after its image "
                   "(its stamp); at least the sim's image period", "s", 0.0, 1.0),
 )
 MOMENT_HISTORY = 8  # lockstep: /us/confidence_moment messages kept to pick the one an image decides on
+IMAGE_HISTORY = 8  # lockstep: image stamps kept to tell which image comes after a lagged input's done
 POSE_HISTORY = 64  # lockstep: /probe/pose samples kept to find the one of an image's time (0.25 s at 250 Hz)
 POSE_HISTORY_QOS = QoSProfile(depth=POSE_HISTORY, reliability=ReliabilityPolicy.RELIABLE)  # none dropped
 
@@ -135,6 +140,11 @@ def labelled_values(msg: Float32MultiArray, names: Sequence[str]) -> list[float]
     if not all(math.isfinite(v) for v in values):
         raise ValueError(f"non-finite values {values}")
     return values
+
+
+def names_list(text: str) -> tuple[str, ...]:
+    """The names of a comma-separated parameter value (blanks dropped)."""
+    return tuple(n.strip() for n in text.split(",") if n.strip())
 
 
 def confidence_from_msg(msg: Float32MultiArray, stamp_s: float) -> Confidence:
@@ -198,8 +208,11 @@ class NavigatorNode(Node):
         self._arrived = time.monotonic()  # free-running: wall time the newest features came (s)
         self._used_image_stamp = float("nan")
         self._lockstep = bool(values["lockstep"])
-        self._inputs = tuple(n.strip() for n in values["lockstep_inputs"].split(",") if n.strip())
+        self._inputs = names_list(values["lockstep_inputs"])
+        self._lagged = frozenset(names_list(values["lockstep_lagged_inputs"]))
         self._inputs_done = {name: -1 for name in self._inputs}  # lockstep: newest done stamp (ns) per input
+        self._images_ns: deque[int] = deque(maxlen=IMAGE_HISTORY)  # lockstep: image stamps the on-time inputs named
+        self._decided_ns: deque[int] = deque(maxlen=2)  # lockstep: the last two images decided on (ns)
         self._frame_ns = -1  # lockstep: the stamp of the last image decided on (ns)
         self._due_ns = -1  # lockstep: the stamp of the image every input is done with (ns), decided once posed
         # lockstep: the newest features and the last moments, each with the stamp (ns) of its image (None:
@@ -216,7 +229,8 @@ class NavigatorNode(Node):
         self.path_pub = self.create_publisher(Path, "/scan/predicted_path", qos.RELIABLE)
         self.alpha_pub = self.create_publisher(Float32MultiArray, "/scan/alpha", qos.RELIABLE)
         self.status_pub = self.create_publisher(DiagnosticStatus, "/scan/status", qos.RELIABLE)
-        self.create_subscription(Image, "/us/mask", self._on_mask, qos.SENSOR)
+        if not self._lockstep:  # (with the lockstep the features name their image themselves)
+            self.create_subscription(Image, "/us/mask", self._on_mask, qos.SENSOR)
         self.create_subscription(Float32MultiArray, "/us/features", self._on_features, qos.RELIABLE)
         self.create_subscription(Float32MultiArray, "/us/confidence_moment", self._on_confidence, qos.RELIABLE)
         self.create_subscription(PoseStamped, "/probe/pose", self._on_pose,
@@ -238,6 +252,13 @@ class NavigatorNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _validate(self, values: dict[str, Any]) -> None:
+        inputs, lagged = names_list(values["lockstep_inputs"]), names_list(values["lockstep_lagged_inputs"])
+        if not set(lagged) <= set(inputs):
+            raise ParameterError("lockstep_lagged_inputs", f"{sorted(set(lagged) - set(inputs))} not among "
+                                 f"lockstep_inputs {list(inputs)}")
+        if inputs and set(inputs) <= set(lagged):
+            raise ParameterError("lockstep_lagged_inputs", "at least one of lockstep_inputs must answer each image "
+                                 "on time (it names the images)")
         if getattr(self, "core", None) is None:
             return  # start-up: the constructor builds the core (and reports what is wrong)
         changing = [n for n in REBUILD if values[n] != self.parameters.values[n]]
@@ -319,10 +340,21 @@ class NavigatorNode(Node):
             self._error(f"ignored /sim/frame_done from '{msg.frame_id}': stamped {ahead_s:.3g} s after the clock")
             return
         self._inputs_done[msg.frame_id] = max(self._inputs_done[msg.frame_id], stamp_ns)
-        complete = min(self._inputs_done.values())
+        if msg.frame_id not in self._lagged and (not self._images_ns or stamp_ns > self._images_ns[-1]):
+            self._images_ns.append(stamp_ns)
+        complete = self._complete_ns()
         if complete > max(self._frame_ns, self._due_ns):
             self._due_ns = complete
             self._decide_when_posed()
+
+    def _complete_ns(self) -> int:
+        """Lockstep: the newest image every input is done with (ns); a lagged input counts as done with
+        an image once it is done with the image before it."""
+        complete = min(done for name, done in self._inputs_done.items() if name not in self._lagged)
+        for name in self._lagged:
+            done = self._inputs_done[name]
+            complete = min(complete, next((ns for ns in self._images_ns if ns > done), done))
+        return complete
 
     def _decide_when_posed(self) -> None:
         """Lockstep: decide on the due image once a /probe/pose of its time or later is in.
@@ -336,7 +368,7 @@ class NavigatorNode(Node):
             return
         pending = self._pending_features
         if (self._features_stamped and (pending is None or pending[0] < due)
-                and min(self._inputs_done.values()) <= due):
+                and self._complete_ns() <= due):
             return  # the image's features are on their way (their topic is not the done's); none coming
             # for it (a dropped frame) shows when every input is done with a later image
         self._frame_ns = due
@@ -350,7 +382,8 @@ class NavigatorNode(Node):
             self.core.observe_features(replace(f, stamp_s=now))
         else:  # a frame segmentation dropped (or, unstamped, its answer overtaken by its done)
             self._error(f"lockstep: decided on the image at {now:.3f} s without new features")
-        c = self._moment_for(due)
+        c = self._moment_for(due, self._settled_ns())
+        self._decided_ns.append(due)
         if c is not None:
             self.core.observe_confidence(c)
         self._cycle(now, new_image=True, image_stamp=now)
@@ -359,16 +392,32 @@ class NavigatorNode(Node):
         with quiet_shutdown(self.context):
             self._done.publish(done.stamp)
 
-    def _moment_for(self, due_ns: int) -> Confidence | None:
+    def _settled_ns(self) -> int:
+        """Lockstep: the newest image every input had been done with at the last decision (ns; -1: none).
+
+        The last image decided on; with lagged inputs the one decided on before it (a lagged input need
+        only be done with the image before the one decided on). Taken from the decisions, not from when
+        the dones came, so it does not depend on the machine's speed.
+        """
+        decided = self._decided_ns
+        if len(decided) < (2 if self._lagged else 1):
+            return -1
+        return decided[0] if self._lagged else decided[-1]
+
+    def _moment_for(self, due_ns: int, settled_ns: int) -> Confidence | None:
         """Lockstep: the confidence moment an image decides on, stamped with its own image's time.
 
-        The newest stamped moment of an *earlier* image: a moment and the confidence node's done travel
-        on two topics, so the image's own moment may come after its done, while an earlier image's has
-        had a whole round through the sim to arrive. The confidence node maps every third image in the
-        scan graph (`max_rate_hz`), so the moment is at most 0.1 s old, within the 0.2 s staleness rule.
-        An unstamped publisher's newest moment is taken as of this image, as it comes.
+        The newest stamped moment of an image every input had been done with at the last decision
+        (``settled_ns``, `_settled_ns`): a moment and the confidence node's done travel on two topics,
+        so a moment may come after its done, while one whose done came before the last decision has had
+        a whole round through the sim to arrive. That is the image before this one, or with the
+        confidence node lagged (``lockstep_lagged_inputs``) the one before that. The confidence node maps every third
+        image in the scan graph (`max_rate_hz`), so the moment is at most 0.1 s old (lagged, 0.13 s),
+        within the 0.2 s staleness rule. An unstamped publisher's newest moment is taken as of this
+        image, as it comes.
         """
-        earlier = [(stamp, c) for stamp, c in self._moments if stamp is not None and stamp < due_ns]
+        earlier = [(stamp, c) for stamp, c in self._moments
+                   if stamp is not None and stamp <= settled_ns and stamp < due_ns]
         if earlier:
             stamp, c = max(earlier, key=lambda item: item[0])
             return replace(c, stamp_s=stamp * 1e-9)

@@ -11,6 +11,8 @@
   on is dropped (with several workers a later frame can finish first). Arrival, not the frame's
   key (stamp), orders them: one frame stamped far in the future (a bad clock, a replayed bag
   starting over) must not hold back every frame after it;
+- `when_idle` runs a callback once no frame is in work (at once when none is): a node's report about
+  a frame it does not map (the sim's lockstep) then never overtakes a map still being solved;
 - `reconfigure` swaps in a mapper for new settings; the old one is closed once the frames
   already on it are done. A frame that cannot be mapped goes to ``on_error`` and is dropped.
 
@@ -159,6 +161,8 @@ class ConfidenceStream:
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._last_arrival = -1  # of the last frame handed on
+        self._in_work = 0  # frames in the mailbox or on a worker
+        self._when_idle: list[Callable[[], None]] = []  # run once _in_work is 0
         self.dropped = 0
         self._threads = [threading.Thread(target=self._work, name=f"confidence_worker_{k}", daemon=True)
                          for k in range(settings.workers)]
@@ -175,8 +179,38 @@ class ConfidenceStream:
         """
         with self._lock:
             self._arrivals += 1
+            if self._mail is None:
+                self._in_work += 1  # (a replaced frame's place goes to the new one)
             self._mail = (self._arrivals, key, tag, image)
         self._wake.set()
+
+    def when_idle(self, callback: Callable[[], None]) -> None:
+        """Call ``callback`` once no frame is in work: now, on this thread, when none is; else on the worker
+        thread, right after the last frame in work is handed on or dropped (in the order of the calls).
+
+        Args:
+            callback: takes no argument; an exception from it goes to ``on_error``.
+        """
+        with self._lock:
+            if self._in_work:
+                self._when_idle.append(callback)
+                return
+        self._call(callback)
+
+    def _call(self, callback: Callable[[], None]) -> None:
+        try:
+            callback()
+        except Exception as exc:  # noqa: BLE001 - a failing callback must not stop the worker
+            self._on_error(f"a callback after the maps in work failed: {exc!r}")
+
+    def _finished(self) -> None:
+        """A frame taken from the mailbox is handed on or dropped: run the callbacks once none is in work."""
+        with self._publish_lock:
+            with self._lock:
+                self._in_work -= 1
+                callbacks, self._when_idle = (self._when_idle, []) if self._in_work == 0 else ([], self._when_idle)
+            for callback in callbacks:
+                self._call(callback)
 
     def reconfigure(self, settings: MapperSettings) -> None:
         """Map the next frames with new settings (``workers`` stays as it started).
@@ -210,6 +244,7 @@ class ConfidenceStream:
                 with self._lock:
                     active.users -= 1
                     done_with = active.retired and active.users == 0
+                self._finished()
                 if done_with:
                     close_mapper(active.compute)
 
