@@ -13,10 +13,10 @@ from typing import Any, TypeVar
 
 import rclpy
 from rcl_interfaces.srv import SetParameters
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from std_srvs.srv import Trigger
+from us_common.ros.node_main import executor_for
 
 T = TypeVar("T")
 POLL_S = 0.02
@@ -34,13 +34,17 @@ class GraphClient:
         name: node name.
         check: called at every poll of a wait (e.g. `orchestrator.Graph.check`, which raises when
             a node died).
+        executor: what it spins on, a name of `us_common.ros.node_main.EXECUTORS`: ``single``
+            (default: the only one that hands a callback the message info, ``watch(..., raw=True)``
+            with an info argument) or ``events`` (about a quarter of the CPU per message, for a
+            client that watches fast topics).
     """
 
-    def __init__(self, name: str, check: Callable[[], None] | None = None) -> None:
+    def __init__(self, name: str, check: Callable[[], None] | None = None, executor: str = "single") -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node(name, context=self.context, enable_rosout=False)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = executor_for(executor)(context=self.context)
         self.executor.add_node(self.node)
         self._check = check or (lambda: None)
         self._clients: dict[tuple[type, str], Any] = {}

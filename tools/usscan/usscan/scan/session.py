@@ -70,7 +70,7 @@ class ScanSession:
     """
 
     def __init__(self, check: Callable[[], None], wall_timeout_s: float = 600.0) -> None:
-        self.client = GraphClient("usscan_scan", check)
+        self.client = GraphClient("usscan_scan", check, executor="events")  # ~150 messages a second
         self.graph: Graph | None = None  # the running graph (its processes), when `graph.scan_graph` started it
         self.wall_timeout_s = wall_timeout_s
         self.lock = threading.Lock()
@@ -184,7 +184,7 @@ class ScanSession:
             del self._ground_truth[:-100]
 
     def _on_mask(self, msg: Image) -> None:
-        visible = any(msg.data)
+        visible = bool(np.asarray(msg.data, dtype=np.uint8).any())  # (a Python any() over the bytes: ~1 ms)
         with self.lock:
             self._masks.append((_seconds(msg.header.stamp), bool(visible)))
             del self._masks[:-100]
