@@ -108,3 +108,14 @@ def test_normalised_moment_does_not_depend_on_resolution() -> None:
 def test_bad_confidence_maps_raise(bad: np.ndarray) -> None:
     with pytest.raises(ValueError):
         confidence_moment(bad)
+
+
+
+def test_the_package_exports_the_confidence_moment_function_after_its_submodule_was_imported():
+    """In a fresh interpreter (this one may have bound the name already): the submodule imported first."""
+    import subprocess
+    import sys
+
+    code = ("import us_perception.confidence_moment; from us_perception import confidence_moment; "
+            "import sys; sys.exit(0 if callable(confidence_moment) else 1)")
+    assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0

@@ -4,6 +4,10 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+# Bound here, not lazily: the function shares its name with its (numpy-only) submodule, and importing
+# the submodule anywhere first would make `from us_perception import confidence_moment` the module.
+from .confidence_moment import ConfidenceMoment, confidence_moment
+
 # Public names loaded on first use, so `import us_perception` stays light (no torch until needed):
 # name -> submodule that defines it. Add a line here for each lazily exported name.
 _LAZY: dict[str, str] = {
@@ -11,8 +15,6 @@ _LAZY: dict[str, str] = {
     "confidence_map": ".confidence",
     "ConfidenceMapper": ".confidence",
     "ConfidenceMapPool": ".confidence",
-    "confidence_moment": ".confidence_moment",
-    "ConfidenceMoment": ".confidence_moment",
     "mask_features": ".features",
     "MaskFeatures": ".features",
 }
