@@ -181,7 +181,7 @@ def test_lockstep_decides_once_per_complete_image_on_the_pose_of_its_time():
     rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
     node = NavigatorNode(context=context, parameter_overrides=[
         Parameter("lockstep", value=True), Parameter("lockstep_latency_s", value=0.05),
-        Parameter("lockstep_lagged_inputs", value=""), Parameter("set_controller_mode", value=False)])
+        Parameter("set_controller_mode", value=False)])
     sent: dict[str, list] = {"done": [], "target": [], "status": []}
     node._done._pub.publish = sent["done"].append
     node.target_pub.publish = sent["target"].append
@@ -291,8 +291,7 @@ def test_lockstep_waits_for_the_features_of_the_image_and_takes_an_earlier_image
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
     node = NavigatorNode(context=context, parameter_overrides=[
-        Parameter("lockstep", value=True), Parameter("lockstep_lagged_inputs", value=""),
-        Parameter("set_controller_mode", value=False)])
+        Parameter("lockstep", value=True), Parameter("set_controller_mode", value=False)])
     done: list = []
     node._done._pub.publish = done.append
     node.status_pub.publish = lambda m: None
@@ -339,16 +338,16 @@ def test_lockstep_waits_for_the_features_of_the_image_and_takes_an_earlier_image
 
 @pytest.mark.ros
 def test_lockstep_with_the_confidence_lagged_waits_for_its_done_of_the_image_before():
-    """The default: the confidence node has two image periods (an image waits for its done with the image
-    before it), and an image takes the moment of the image two before it (whose done came before the
-    last decision), so the run does not depend on when the moments come."""
+    """``lockstep_lagged_inputs: confidence``: the confidence node has two image periods (an image waits for
+    its done with the image before it), and an image takes the moment of the image two before it (whose
+    done came before the last decision), so the run does not depend on when the moments come."""
     from us_promp_core.navigator_node import NavigatorNode
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
     node = NavigatorNode(context=context, parameter_overrides=[
-        Parameter("lockstep", value=True), Parameter("set_controller_mode", value=False)])
-    assert node.parameters.values["lockstep_lagged_inputs"] == "confidence"
+        Parameter("lockstep", value=True), Parameter("lockstep_lagged_inputs", value="confidence"),
+        Parameter("set_controller_mode", value=False)])
     done: list = []
     node._done._pub.publish = done.append
     node.status_pub.publish = lambda m: None

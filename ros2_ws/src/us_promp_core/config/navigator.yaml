@@ -17,5 +17,5 @@
     hold_service: /admittance/set_mode/hold
     lockstep: false                   # true: decide once per image, then /sim/frame_done (the sim's lockstep)
     lockstep_inputs: "segmentation,confidence"  # nodes whose /sim/frame_done completes an image
-    lockstep_lagged_inputs: confidence  # of those, whose answer only a later image uses: an image waits for their done with the image before it
+    lockstep_lagged_inputs: ""        # of those, whose answer only a later image uses: an image waits for their done with the image before it
     lockstep_latency_s: 0.03333333333333333  # lockstep: a target takes effect this long after its image (>= image period)

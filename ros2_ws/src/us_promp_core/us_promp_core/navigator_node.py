@@ -107,9 +107,10 @@ SPECS: tuple[ParameterSpec, ...] = (
                   "publish /sim/frame_done (the sim's lockstep)"),
     ParameterSpec("lockstep_inputs", "segmentation,confidence", "comma-separated nodes whose /sim/frame_done "
                   "completes an image (lockstep)"),
-    ParameterSpec("lockstep_lagged_inputs", "confidence", "comma-separated lockstep_inputs whose answer only a later "
-                  "image uses (the confidence moment: an image takes an earlier image's): an image waits for their "
-                  "done with the image before it, so they have two image periods to answer (lockstep)"),
+    ParameterSpec("lockstep_lagged_inputs", "", "comma-separated lockstep_inputs whose answer only a later image "
+                  "uses (confidence: an image takes an earlier image's moment): an image waits for their done with the "
+                  "image before it, so they have two image periods to answer, and takes the moment of the image two "
+                  "before (lockstep; '' = none)"),
     ParameterSpec("lockstep_latency_s", 1.0 / 30.0, "lockstep: a target takes effect this long after its image "
                   "(its stamp); at least the sim's image period", "s", 0.0, 1.0),
 )
