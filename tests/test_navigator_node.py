@@ -283,15 +283,15 @@ def test_killing_the_navigator_mid_scan_stops_the_arm_and_is_reported(tmp_path):
     assert moved < 2e-4, f"the probe moved {moved * 1e3:.2f} mm after the watchdog time"
 
 
-@pytest.mark.ros
-def test_lockstep_waits_for_the_features_of_the_image_and_takes_an_earlier_images_moment():
-    """Stamped features and moments (their image's stamp): the data may come after the dones."""
+def _quiet_lockstep_node(*overrides: Parameter):
+    """A lockstep NavigatorNode (no mode switching) whose dones are collected, whose target and status go
+    nowhere, and whose core's confidence inputs are recorded: (context, node, dones, confidences)."""
     from us_promp_core.navigator_node import NavigatorNode
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
     node = NavigatorNode(context=context, parameter_overrides=[
-        Parameter("lockstep", value=True), Parameter("set_controller_mode", value=False)])
+        Parameter("lockstep", value=True), Parameter("set_controller_mode", value=False), *overrides])
     done: list = []
     node._done._pub.publish = done.append
     node.status_pub.publish = lambda m: None
@@ -299,6 +299,13 @@ def test_lockstep_waits_for_the_features_of_the_image_and_takes_an_earlier_image
     seen: list = []
     observe = node.core.observe_confidence
     node.core.observe_confidence = lambda c: (seen.append(c), observe(c))
+    return context, node, done, seen
+
+
+@pytest.mark.ros
+def test_lockstep_waits_for_the_features_of_the_image_and_takes_an_earlier_images_moment():
+    """Stamped features and moments (their image's stamp): the data may come after the dones."""
+    context, node, done, seen = _quiet_lockstep_node()
     try:
         def pose(ns: int) -> None:
             msg = PoseStamped()
@@ -341,20 +348,7 @@ def test_lockstep_with_the_confidence_lagged_waits_for_its_done_of_the_image_bef
     """``lockstep_lagged_inputs: confidence``: the confidence node has two image periods (an image waits for
     its done with the image before it), and an image takes the moment of the image two before it (whose
     done came before the last decision), so the run does not depend on when the moments come."""
-    from us_promp_core.navigator_node import NavigatorNode
-
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
-    node = NavigatorNode(context=context, parameter_overrides=[
-        Parameter("lockstep", value=True), Parameter("lockstep_lagged_inputs", value="confidence"),
-        Parameter("set_controller_mode", value=False)])
-    done: list = []
-    node._done._pub.publish = done.append
-    node.status_pub.publish = lambda m: None
-    node.target_pub.publish = lambda m: None
-    seen: list = []
-    observe = node.core.observe_confidence
-    node.core.observe_confidence = lambda c: (seen.append(round(c.stamp_s, 9)), observe(c))
+    context, node, done, confidences = _quiet_lockstep_node(Parameter("lockstep_lagged_inputs", value="confidence"))
     try:
         images = [1_000_000_000 + k * 33_333_333 for k in range(6)]
         for k, ns in enumerate(images):
@@ -370,7 +364,7 @@ def test_lockstep_with_the_confidence_lagged_waits_for_its_done_of_the_image_bef
                 node._on_frame_done(Header(stamp=_stamp(images[k - 1]), frame_id="confidence"))
             assert len(done) == k + 1 and done[-1].stamp.nanosec == ns % 1_000_000_000
         # image k decides on the moment of image k - 2 (none for the first two)
-        assert seen == [round(images[k - 2] * 1e-9, 9) for k in range(2, 6)]
+        assert [round(c.stamp_s, 9) for c in confidences] == [round(images[k - 2] * 1e-9, 9) for k in range(2, 6)]
         # a done from the confidence node ahead of segmentation does not let an image through early
         node._on_frame_done(Header(stamp=_stamp(images[-1] + 33_333_333), frame_id="confidence"))
         assert len(done) == 6
