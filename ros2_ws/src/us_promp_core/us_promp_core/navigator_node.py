@@ -383,7 +383,7 @@ class NavigatorNode(Node):
             self.core.observe_features(replace(f, stamp_s=now))
         else:  # a frame segmentation dropped (or, unstamped, its answer overtaken by its done)
             self._error(f"lockstep: decided on the image at {now:.3f} s without new features")
-        c = self._moment_for(due, self._settled_ns())
+        c = self._moment_for(due)
         self._decided_ns.append(due)
         if c is not None:
             self.core.observe_confidence(c)
@@ -405,11 +405,11 @@ class NavigatorNode(Node):
             return -1
         return decided[0] if self._lagged else decided[-1]
 
-    def _moment_for(self, due_ns: int, settled_ns: int) -> Confidence | None:
+    def _moment_for(self, due_ns: int) -> Confidence | None:
         """Lockstep: the confidence moment an image decides on, stamped with its own image's time.
 
         The newest stamped moment of an image every input had been done with at the last decision
-        (``settled_ns``, `_settled_ns`): a moment and the confidence node's done travel on two topics,
+        (`_settled_ns`, always before ``due_ns``): a moment and the confidence node's done travel on two topics,
         so a moment may come after its done, while one whose done came before the last decision has had
         a whole round through the sim to arrive. That is the image before this one, or with the
         confidence node lagged (``lockstep_lagged_inputs``) the one before that. The confidence node maps every third
@@ -417,8 +417,8 @@ class NavigatorNode(Node):
         within the 0.2 s staleness rule. An unstamped publisher's newest moment is taken as of this
         image, as it comes.
         """
-        earlier = [(stamp, c) for stamp, c in self._moments
-                   if stamp is not None and stamp <= settled_ns and stamp < due_ns]
+        settled_ns = self._settled_ns()
+        earlier = [(stamp, c) for stamp, c in self._moments if stamp is not None and stamp <= settled_ns]
         if earlier:
             stamp, c = max(earlier, key=lambda item: item[0])
             return replace(c, stamp_s=stamp * 1e-9)
