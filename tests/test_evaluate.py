@@ -92,6 +92,21 @@ def test_samples_after_the_navigators_last_decision_are_not_part_of_the_scan():
     assert judge("s1", "servo", jumped).path_length_mm == pytest.approx(100.0)
 
 
+def test_the_scan_ends_at_the_navigators_first_final_status():
+    rec = ScanRecord(start_s=1001.5)
+    rec.note_navigator({"state": "centred", "time_s": "998.000000000"}, arrived_s=1001.5)  # the last scan's
+    rec.note_navigator({"state": "scanning", "time_s": "1001.534000000"}, arrived_s=1001.54)
+    assert rec.end_status is None
+    rec.note_navigator({"state": "centred", "reason": "none", "time_s": "1013.634000000"}, arrived_s=1013.64)
+    # the navigator repeats its final state at the next images; a slow client sees those first
+    rec.note_navigator({"state": "centred", "reason": "none", "time_s": "1013.668000000"}, arrived_s=1013.70)
+    assert rec.end_status is not None and rec.end_status["time_s"] == "1013.634000000"
+    untimed = ScanRecord(start_s=10.0)
+    untimed.note_navigator({"state": "failed"}, arrived_s=9.0)  # no decision time: by its arrival, before
+    untimed.note_navigator({"state": "failed", "reason": "stopped", "time_s": "bad"}, arrived_s=12.0)
+    assert untimed.end_status == {"state": "failed", "reason": "stopped", "time_s": "bad"}
+
+
 @pytest.mark.ros
 @pytest.mark.slow
 def test_evaluate_two_placements_both_methods(tmp_path, monkeypatch):

@@ -18,6 +18,10 @@ runs free, at 1 x real time by default); DIR/results.json then holds the fault t
 table (fault, trials, successes, rules held, peak force, worst stop time, outcomes), DIR/faults.md
 the table and every trial, and the table is printed.
 
+``--jobs N`` runs N scan graphs side by side, each on a ROS domain of its own and on every N-th trial
+(`usscan.scan.jobs`; the default, 0, is one per CPU): each graph is in the sim's lockstep, so the
+trials are the same as with one graph, in the same order, and only the wall time changes.
+
 A progress bar shows the trials done and the running success rate of each method. Exit code 0
 when every trial ran (whatever its outcome), 2 for bad input, 3 when a node died or a service
 never answered, 130 on Ctrl-C (in both cases the trials so far are written, report included).
@@ -29,6 +33,7 @@ import json
 import math
 import sys
 import time
+from contextlib import closing
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -57,6 +62,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log-dir", type=Path, default=None, help="per-node logs (default DIR/logs)")
     parser.add_argument("--name", default="evaluate", help="name to join the graph by (default 'evaluate')")
     parser.add_argument("--no-progress", action="store_true", help="plain lines instead of a progress bar")
+    parser.add_argument("--jobs", type=int, default=0, metavar="N",
+                        help="scan graphs run side by side, each on every N-th trial (default 0: one per CPU; "
+                             "the lockstep keeps every trial the same; --faults runs one)")
+    # a job of `--jobs`: these plan indices only, its trials to this file (`usscan.scan.jobs`)
+    parser.add_argument("--job-trials", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--job-file", type=Path, default=None, help=argparse.SUPPRESS)
 
 
 class _Progress:
@@ -158,25 +169,25 @@ def write_report(out: Path, trials: list[dict], series: list[dict], scenarios: l
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run ``usscan evaluate``: every placement with every method on one graph; write the results and
-    the report (also on Ctrl-C or a failed graph, with the trials done so far).
+    """Run ``usscan evaluate``: every placement with every method, on one graph or on ``--jobs``; write
+    the results and the report (also on Ctrl-C or a failed graph, with the trials done so far).
 
     Args:
         args: the parsed options.
 
     Returns:
-        0, 3 when the graph failed, 130 on Ctrl-C.
+        0, 3 when a graph failed, 128 + the signal when interrupted.
 
     Raises:
-        ValueError: a bad ``--count`` or ``--real-time-factor``.
+        ValueError: a bad ``--count``, ``--real-time-factor`` or ``--jobs``.
         FileNotFoundError: a missing scenario or model file.
     """
     from .graph_client import GraphError
     from .orchestrator import NodeDied
-    from .scan.graph import METHOD_SETS, REAL_TIME_FACTOR, model_path, scan_graph
-    from .scan.report import trial_plot_name
+    from .scan.graph import METHOD_SETS, REAL_TIME_FACTOR, model_path
+    from .scan.jobs import job_count
     from .scan.table import table_markdown, table_one
-    from .scan_cmd import outcome_line, scenario_list
+    from .scan_cmd import scenario_list
 
     from .scan.faults import FAULT_REAL_TIME_FACTOR, parse_faults
 
@@ -188,6 +199,8 @@ def run(args: argparse.Namespace) -> int:
         args.real_time_factor = FAULT_REAL_TIME_FACTOR if fault_sets else REAL_TIME_FACTOR
     if not args.real_time_factor >= 0:
         raise ValueError("--real-time-factor must be >= 0 (0: no cap)")
+    if fault_sets and args.jobs > 1:
+        raise ValueError("--faults runs on one graph (free-running, at the pace of a robot): drop --jobs")
     scenarios = scenarios[:args.count or len(scenarios)]
     methods = METHOD_SETS[args.method]
     models = {m: model_path(args.models, m) for m in methods}
@@ -195,42 +208,154 @@ def run(args: argparse.Namespace) -> int:
     (out / "series").mkdir(parents=True, exist_ok=True)
     if fault_sets:
         return run_faults(args, fault_sets, scenarios, methods, models, out)
+    plan = [(i, s, m) for i, s in enumerate(scenarios) for m in methods]
+    if args.job_trials is not None:
+        return _run_job(args, plan, models, out)
+    jobs = job_count(args.jobs, len(plan))
     settings: dict[str, Any] = {"scenarios": str(args.scenarios), "placements": len(scenarios),
                                 "models": str(args.models), "methods": list(methods), "model_files": models,
-                                "real_time_factor": args.real_time_factor, "wall_s": 0.0}
-    trials: list[dict] = []
-    series: list[dict] = []
-    hard_limit = 20.0
+                                "real_time_factor": args.real_time_factor, "jobs": jobs, "wall_s": 0.0}
+    done: dict[int, tuple[dict, dict]] = {}  # plan index -> (trial, series)
+    hard_limit = [20.0]
     started = time.monotonic()
-    plan = [(i, s, m) for i, s in enumerate(scenarios) for m in methods]
+    progress = _Progress(len(plan), args.no_progress)
+
+    def add(k: int, trial: dict, series: dict, limit_n: float) -> None:
+        done[k], hard_limit[0] = (trial, series), limit_n
+        settings["wall_s"] = time.monotonic() - started
+        write_results(out, [done[i][0] for i in sorted(done)], methods, settings)
+        progress.done(running_rates([t for t, _ in done.values()], methods), _trial_line(trial))
+
     code = 0
     try:
-        with scan_graph(args.scenarios, args.log_dir or out / "logs", args.name, args.real_time_factor,
-                        ) as session:
-            hard_limit = session.hard_limit_n
-            progress = _Progress(len(plan), args.no_progress)
-            for index, scenario, method in plan:
-                outcome = session.scan(index, scenario.name, method, models[method],
-                                       lambda state, s=scenario.name, m=method: progress.state(f"{s} {m}: {state}"))
-                trials.append(outcome.summary())
-                series.append(outcome.series)
-                (out / "series" / trial_plot_name(len(trials) - 1, trials[-1]).replace(".png", ".json")).write_text(
-                    json.dumps(outcome.series) + "\n")
-                settings["wall_s"] = time.monotonic() - started
-                write_results(out, trials, methods, settings)
-                progress.done(running_rates(trials, methods), outcome_line(outcome))
-            progress.close()
+        if jobs > 1:
+            code = _run_jobs(args, jobs, len(plan), out, add)
+        else:
+            with closing(_scans(args, args.name, args.log_dir or out / "logs", range(len(plan)), plan, models,
+                                progress.state)) as scans:  # closed at once on an exception: the graph stops
+                for k, outcome, limit_n in scans:
+                    add(k, outcome.summary(), outcome.series, limit_n)
+                    _write_series(out, k, outcome)
     except (NodeDied, GraphError) as exc:
         print(f"usscan evaluate: {exc}", file=sys.stderr)
         code = 3
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM / SIGHUP (`cli.Terminated`)
         print("usscan evaluate: interrupted; writing the trials so far", file=sys.stderr)
         code = 128 + getattr(exc, "signum", 2)
+    progress.close()
+    trials, series = [done[i][0] for i in sorted(done)], [done[i][1] for i in sorted(done)]
     settings["wall_s"] = time.monotonic() - started
     results = write_results(out, trials, methods, settings)
-    report = write_report(out, trials, series, scenarios, methods, settings, not args.no_plots, hard_limit)
+    report = write_report(out, trials, series, scenarios, methods, settings, not args.no_plots, hard_limit[0])
     print(table_markdown(table_one(trials, methods)))
     print(f"{len(trials)} trials in {settings['wall_s'] / 60:.1f} min; results {results}, report {report}")
+    return code
+
+
+def _trial_line(trial: dict) -> str:
+    from .scan_cmd import outcome_line
+
+    return outcome_line(SimpleNamespace(**trial))
+
+
+def _series_name(k: int, trial: dict) -> str:
+    from .scan.report import trial_plot_name
+
+    return trial_plot_name(k, trial).replace(".png", ".json")
+
+
+def _write_series(out: Path, k: int, outcome) -> str:
+    """DIR/series/<nnn>_<scenario>_<method>.json of plan trial ``k``; returns the file name."""
+    name = _series_name(k, outcome.summary())
+    (out / "series" / name).write_text(json.dumps(outcome.series) + "\n")
+    return name
+
+
+def _scans(args: argparse.Namespace, name: str, log_dir: Path, indices, plan: list, models: dict[str, str],
+           state):
+    """Start the scan graph as ``name`` and scan the plan trials ``indices`` on it, in order; yields
+    (plan index, `ScanOutcome`, the controller's force limit in N) per trial."""
+    from .scan.graph import scan_graph
+
+    with scan_graph(args.scenarios, log_dir, name, args.real_time_factor) as session:
+        for k in indices:
+            index, scenario, method = plan[k]
+            outcome = session.scan(index, scenario.name, method, models[method],
+                                   lambda text, s=scenario.name, m=method: state(f"{s} {m}: {text}"))
+            yield k, outcome, session.hard_limit_n
+
+
+def _run_jobs(args: argparse.Namespace, jobs: int, trials: int, out: Path, add) -> int:
+    """The parent of ``--jobs``: start the jobs, ``add`` each trial as a job writes it; returns 3 when a
+    job's graph failed, else 0 (a Ctrl-C reaches the jobs and is raised again once they stopped)."""
+    import os
+
+    from .scan.jobs import Job, job_domains, read_job_file, run_jobs, split_plan
+
+    log_dir = (args.log_dir or out / "logs").resolve()
+    (out / "jobs").mkdir(exist_ok=True)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    base = int(os.environ.get("ROS_DOMAIN_ID") or 0)
+    specs = []
+    for k, (indices, domain) in enumerate(zip(split_plan(trials, jobs), job_domains(jobs, base))):
+        command = [sys.executable, "-m", "usscan", "evaluate", "--scenarios", str(args.scenarios.resolve()),
+                   "--method", args.method, "--out", str(out), "--count", str(args.count),
+                   "--real-time-factor", repr(args.real_time_factor), "--no-plots", "--no-progress",
+                   "--log-dir", str(log_dir / f"job{k}"), "--name", f"{args.name}-{k}", "--jobs", "1",
+                   "--job-trials", ",".join(map(str, indices)), "--job-file", str(out / "jobs" / f"job{k}.json")]
+        if args.models is not None:
+            command += ["--models", str(args.models.resolve())]
+        specs.append(Job(command, {**os.environ, "ROS_DOMAIN_ID": str(domain)}, out / "jobs" / f"job{k}.json",
+                         log_dir / f"job{k}.log"))
+    print(f"{jobs} scan graphs side by side (ROS domains {', '.join(str(job_domains(jobs, base)[k]) for k in range(jobs))}; "
+          f"logs in {log_dir}/job<k>.log)", file=sys.stderr)
+
+    def entry(e: dict, settings: dict) -> None:
+        series = json.loads((out / "series" / e["series_file"]).read_text())
+        add(int(e["plan_index"]), e["trial"], series, float(settings.get("hard_limit_n", 20.0)))
+
+    codes = run_jobs(specs, entry)
+    failed = [k for k, c in enumerate(codes) if c != 0]
+    for k in failed:
+        print(f"usscan evaluate: job {k} exited {codes[k]} after {len(read_job_file(specs[k].job_file)['entries'])} "
+              f"trials (its log: {specs[k].log_file})", file=sys.stderr)
+    return 3 if failed else 0
+
+
+def _run_job(args: argparse.Namespace, plan: list, models: dict[str, str], out: Path) -> int:
+    """One job of ``--jobs``: the plan trials ``--job-trials`` on one graph, each written to ``--job-file``
+    (and its series to DIR/series) as it ends. Returns 0, 3 when the graph failed, 128 + N on signal N."""
+    from .graph_client import GraphError
+    from .orchestrator import NodeDied
+    from .scan.jobs import write_job_file
+
+    if args.job_file is None:
+        raise ValueError("--job-trials needs --job-file")
+    try:
+        indices = [int(v) for v in args.job_trials.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"--job-trials {args.job_trials!r}: expected comma-separated plan indices") from None
+    if any(not 0 <= k < len(plan) for k in indices):
+        raise ValueError(f"--job-trials {args.job_trials!r}: the plan has {len(plan)} trials")
+    entries: list[dict] = []
+    settings = {"hard_limit_n": 20.0}
+    code = 0
+    try:
+        with closing(_scans(args, args.name, args.log_dir or out / "logs", indices, plan, models,
+                            lambda text: None)) as scans:
+            for k, outcome, limit_n in scans:
+                entries.append({"plan_index": k, "trial": outcome.summary(),
+                                "series_file": _write_series(out, k, outcome)})
+                settings["hard_limit_n"] = limit_n
+                write_job_file(args.job_file, entries, settings)
+                print(_trial_line(entries[-1]["trial"]), file=sys.stderr, flush=True)
+    except (NodeDied, GraphError) as exc:
+        print(f"usscan evaluate: {exc}", file=sys.stderr)
+        code = 3
+    except KeyboardInterrupt as exc:
+        print("usscan evaluate: interrupted", file=sys.stderr)
+        code = 128 + getattr(exc, "signum", 2)
+    write_job_file(args.job_file, entries, settings)
     return code
 
 

@@ -19,7 +19,7 @@ LOCKSTEP_TIMEOUT_S = 5.0
 
 def robot_graph_specs(scenario_file: Path, real_time_factor: float,
                       frame_consumers: tuple[str, ...] | None = None,
-                      reset_clock_grid_s: float = 0.0, hand: bool = False,
+                      reset_clock_grid_s: float = 0.0, hand: bool = False, reset_clock_base_s: float = 0.0,
                       confidence_rate_hz: float = 0.0) -> list[NodeSpec]:
     """sim_node (on the scenario file's first placement), segmentation, confidence and admittance.
 
@@ -31,6 +31,7 @@ def robot_graph_specs(scenario_file: Path, real_time_factor: float,
             controller's command after each state sample, and perception reporting each frame done.
         reset_clock_grid_s: the sim's ``reset_clock_grid_s`` (0: the clock goes on one step after
             each placement's end).
+        reset_clock_base_s: the sim's ``reset_clock_base_s`` (no placement starts before it).
         hand: with the lockstep, the sim also waits for the clinician's hand after each state sample
             (``lockstep.hand``; the clinician runs with ``lockstep: true``).
         confidence_rate_hz: the confidence node's ``max_rate_hz`` (0: it maps every frame).
@@ -40,7 +41,7 @@ def robot_graph_specs(scenario_file: Path, real_time_factor: float,
     """
     lockstep = frame_consumers is not None
     sim = {"scenario_file": str(scenario_file), "scenario_index": 0, "real_time_factor": real_time_factor,
-           "reset_clock_grid_s": reset_clock_grid_s}
+           "reset_clock_grid_s": reset_clock_grid_s, "reset_clock_base_s": reset_clock_base_s}
     if lockstep:
         sim |= {"lockstep.enabled": True, "lockstep.frame_consumers": ",".join(frame_consumers),
                 "lockstep.timeout_s": LOCKSTEP_TIMEOUT_S, "lockstep.hand": hand}

@@ -38,7 +38,7 @@ from std_srvs.srv import Trigger
 
 from us_common.robot_description import panda_probe_urdf_path
 from us_common.ros import qos
-from us_common.ros.conversions import stamp_ns, wrench_to_array
+from us_common.ros.conversions import ns_to_s, stamp_ns, wrench_to_array
 from us_common.ros.frame_done import stamped_command
 from us_common.ros.node_main import node_main, quiet_shutdown
 from us_common.ros.parameters import NodeParameters
@@ -115,8 +115,8 @@ class AdmittanceNode(Node):
     # ------------------------------------------------------------------ inputs
     def _now(self) -> float:
         if self.params.lockstep and self._state_ns >= 0:
-            return self._state_ns * 1e-9
-        return self.get_clock().now().nanoseconds * 1e-9
+            return ns_to_s(self._state_ns)
+        return ns_to_s(self.get_clock().now().nanoseconds)
 
     def _warn_input(self, what: str, why: str) -> None:
         self.get_logger().error(f"ignored {what}: {why}", throttle_duration_sec=THROTTLE_S)

@@ -9,7 +9,7 @@ from sensor_msgs.msg import Image  # noqa: E402
 
 from us_common.geometry import Pose  # noqa: E402
 from us_common.ros.conversions import (fill_pose, fill_wrench, image_from_msg, image_msg, labelled_array,  # noqa: E402
-                                       pose_from_msg, set_stamp, stamp_key, wrench_to_array)
+                                       ns_to_s, pose_from_msg, set_stamp, stamp_key, wrench_to_array)
 
 
 def test_images_round_trip_and_bad_ones_are_refused():
@@ -44,3 +44,20 @@ def test_labelled_array_stamps_poses_and_wrenches():
     np.testing.assert_allclose(back.rotation, pose.rotation, atol=1e-12)
     w = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
     np.testing.assert_array_equal(wrench_to_array(fill_wrench(Wrench(), w)), w)
+
+
+def test_seconds_from_nanoseconds_round_the_same_at_every_whole_second_of_one_binade():
+    base, grid = 2 ** 20, 1024  # the scan graph's placements: 2^20 s + k x 1024 s
+    offsets = np.random.default_rng(3).integers(0, 65 * 10 ** 9, 300)
+    first = [ns_to_s(base * 10 ** 9 + int(t)) - base for t in offsets]
+    for k in (1, 7, 1023):
+        start = (base + k * grid) * 10 ** 9
+        assert [ns_to_s(start + int(t)) - (base + k * grid) for t in offsets] == first  # to the bit
+    # what a stamp's sec + nanosec * 1e-9 gives, and close to ns * 1e-9
+    msg = Image()
+    set_stamp(msg.header, base * 10 ** 9 + 123_456_789)
+    assert ns_to_s(base * 10 ** 9 + 123_456_789) == msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    assert ns_to_s(base * 10 ** 9 + 123_456_789) == pytest.approx(base + 0.123456789, abs=1e-9)
+    # the plain product is not translation-exact: it rounds differently at another whole second
+    plain = [[((base + k * grid) * 10 ** 9 + int(t)) * 1e-9 - (base + k * grid) for t in offsets] for k in range(64)]
+    assert any(p != plain[0] for p in plain[1:])

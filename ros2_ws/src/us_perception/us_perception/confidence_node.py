@@ -42,7 +42,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Float32MultiArray
 
 from us_common.ros import qos
-from us_common.ros.conversions import image_from_msg, image_msg, labelled_array, stamp_key, stamp_ns
+from us_common.ros.conversions import image_from_msg, image_msg, labelled_array, ns_to_s, stamp_key, stamp_ns
 from us_common.ros.node_main import node_main, quiet_shutdown
 from us_common.parameters import ParameterSpec
 from us_common.ros.frame_done import LOCKSTEP_SPEC, FrameDone
@@ -97,7 +97,7 @@ class ConfidenceNode(Node):
         self.get_logger().info(f"confidence map settings: {settings}")
 
     def _on_image(self, msg: Image) -> None:
-        if not self._rate.take(stamp_ns(msg.header) * 1e-9):
+        if not self._rate.take(ns_to_s(stamp_ns(msg.header))):
             self._done_after_maps(msg.header.stamp)
             return
         try:

@@ -63,7 +63,7 @@ from std_srvs.srv import Trigger
 
 from us_common.parameters import ParameterError, ParameterSpec
 from us_common.ros import frame_done, qos
-from us_common.ros.conversions import fill_pose, image_stamp_ns, labelled_array, pose_from_msg, set_stamp
+from us_common.ros.conversions import fill_pose, image_stamp_ns, labelled_array, ns_to_s, pose_from_msg, set_stamp
 from us_common.ros.node_main import guarded, node_main, quiet_shutdown
 from us_common.ros.parameters import NodeParameters
 from us_promp_core import IntervalIProMP, IProMP, load_model
@@ -286,12 +286,12 @@ class NavigatorNode(Node):
         """The node's time (s): lockstep, the newest /probe/pose stamp (0 before the first); else the ROS clock."""
         if self._lockstep:
             return self._poses[-1].stamp_s if self._poses else 0.0
-        return self.get_clock().now().nanoseconds * 1e-9
+        return ns_to_s(self.get_clock().now().nanoseconds)
 
     def _now(self) -> float:
         """The time decisions are made at (s): lockstep, the image last decided on; else the clock."""
         if self._lockstep and self._frame_ns >= 0:
-            return self._frame_ns * 1e-9
+            return ns_to_s(self._frame_ns)
         return self._clock_s()
 
     def _error(self, text: str) -> None:
@@ -336,7 +336,7 @@ class NavigatorNode(Node):
         if msg.frame_id not in self._inputs_done:
             return
         stamp_ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
-        ahead_s = stamp_ns * 1e-9 - self._clock_s()
+        ahead_s = ns_to_s(stamp_ns) - self._clock_s()
         if ahead_s > FUTURE_FRAME_S:  # kept, it would hold back every decision until the clock got there
             self._error(f"ignored /sim/frame_done from '{msg.frame_id}': stamped {ahead_s:.3g} s after the clock")
             return
@@ -365,7 +365,7 @@ class NavigatorNode(Node):
         would make the run depend on the load.
         """
         due = self._due_ns
-        if due <= self._frame_ns or not self._poses or self._poses[-1].stamp_s < due * 1e-9 - 1e-9:
+        if due <= self._frame_ns or not self._poses or self._poses[-1].stamp_s < ns_to_s(due) - 1e-9:
             return
         pending = self._pending_features
         if (self._features_stamped and (pending is None or pending[0] < due)
@@ -373,7 +373,7 @@ class NavigatorNode(Node):
             return  # the image's features are on their way (their topic is not the done's); none coming
             # for it (a dropped frame) shows when every input is done with a later image
         self._frame_ns = due
-        now = due * 1e-9
+        now = ns_to_s(due)
         probe = next((p for p in reversed(self._poses) if p.stamp_s <= now + 1e-9), None)
         if probe is not None:
             self.core.observe_probe(probe)
@@ -421,11 +421,11 @@ class NavigatorNode(Node):
         earlier = [(stamp, c) for stamp, c in self._moments if stamp is not None and stamp <= settled_ns]
         if earlier:
             stamp, c = max(earlier, key=lambda item: item[0])
-            return replace(c, stamp_s=stamp * 1e-9)
+            return replace(c, stamp_s=ns_to_s(stamp))
         unstamped = [c for stamp, c in self._moments if stamp is None]
         if unstamped:
             self._moments.clear()
-            return replace(unstamped[-1], stamp_s=due_ns * 1e-9)
+            return replace(unstamped[-1], stamp_s=ns_to_s(due_ns))
         return None
 
     def _on_pose(self, msg: PoseStamped) -> None:
@@ -456,7 +456,7 @@ class NavigatorNode(Node):
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         # lockstep: a scan starts at the image last decided on (decisions happen at image times; the
         # node's /clock may lag the sim by a few samples when the start comes)
-        now = self._frame_ns * 1e-9 if self._lockstep and self._frame_ns >= 0 else self._now()
+        now = ns_to_s(self._frame_ns) if self._lockstep and self._frame_ns >= 0 else self._now()
         why = self.core.start(now)
         if why is not None:
             response.success, response.message = False, f"not started: {why}"
@@ -520,7 +520,7 @@ class NavigatorNode(Node):
         """Lockstep, at each pose: step the core without an image when none has come for ``STALLED_S``,
         every ``1 / publish_rate_hz`` s of pose time (the images drive every other decision)."""
         clock = self._clock_s()
-        if self._frame_ns >= 0 and clock - self._frame_ns * 1e-9 < STALLED_S:
+        if self._frame_ns >= 0 and clock - ns_to_s(self._frame_ns) < STALLED_S:
             return
         if self._stalled_at is not None and 0.0 <= clock - self._stalled_at < self._period_s - 1e-9:
             return
@@ -548,7 +548,7 @@ class NavigatorNode(Node):
                     # target is stamped with; else the image's age on the node clock when its features
                     # came plus the wall time to this publication (the node clock, updated by this node's
                     # own executor, stands still while it computes)
-                    self._image_latency = (self._target_stamp_ns() * 1e-9 - image_stamp if self._lockstep
+                    self._image_latency = (ns_to_s(self._target_stamp_ns()) - image_stamp if self._lockstep
                                            else self._now() - image_stamp + time.monotonic() - self._arrived)
             if new_image and out.state is ScanState.SCANNING:
                 self._publish_path(out)

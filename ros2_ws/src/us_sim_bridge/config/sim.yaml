@@ -15,6 +15,7 @@
       timeout_s: 1.0                  # wall s before a silent participant is no longer waited for
     pause_at_s: -1.0                  # dynamic; hold still at this time since the last reset (-1 = never)
     reset_clock_grid_s: 0.0           # > 0: each reset starts the clock at the next multiple of this
+    reset_clock_base_s: 0.0           # no reset starts the clock before this (s)
     clock_offset_s: 0.0               # dynamic; added to /clock and every stamp: a change = a clock jump (faults)
     patient_motion:                   # dynamic; fault injection: the patient moves (kept across resets)
       shift_xy_m: [0.0, 0.0]          # the phantom's shift from its placement, world x-y (m)

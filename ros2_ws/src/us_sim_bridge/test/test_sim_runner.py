@@ -107,6 +107,16 @@ def test_a_clock_grid_starts_each_placement_at_its_next_multiple():
         RunnerConfig(reset_clock_grid_s=-1.0)
 
 
+def test_a_clock_base_starts_every_placement_at_or_after_it():
+    r = runner(FakeWorld(), reset_clock_grid_s=0.1, reset_clock_base_s=4.0)
+    assert r.now_ns() == 0  # the start-up placement
+    for expected in (4_000_000_000, 4_100_000_000, 4_200_000_000):  # then the base and the grid after it
+        r.step()
+        assert r.reset(SCENARIO).ns == expected
+    with pytest.raises(ValueError):
+        RunnerConfig(reset_clock_base_s=-1.0)
+
+
 def test_outputs_follow_the_state_and_image_schedules():
     world = FakeWorld()
     r = runner(world)  # state every 2 steps, images every 10 ms = 5 steps

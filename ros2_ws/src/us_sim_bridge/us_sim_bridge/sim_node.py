@@ -55,8 +55,8 @@ from std_msgs.msg import Float32MultiArray, Float64MultiArray, Header, String
 from std_srvs.srv import Trigger
 
 from us_common.ros import frame_done, qos, state_log
-from us_common.ros.conversions import fill_image, fill_pose, fill_wrench, labelled_array, set_stamp, \
-    wrench_to_array
+from us_common.ros.conversions import fill_image, fill_pose, fill_wrench, labelled_array, ns_to_s, \
+    set_stamp, wrench_to_array
 from us_common.ros.node_main import node_main, quiet_shutdown
 from us_common.ros.parameters import NodeParameters
 
@@ -161,7 +161,7 @@ class SimNode(Node):
         quaternion = state.probe_pose.quaternion()
         fill_pose(self._pose_msg.pose, state.probe_pose, quaternion)
         self.pose_pub.publish(self._pose_msg)
-        row = np.concatenate([[ns * 1e-9], state.probe_pose.position, quaternion, state.wrench])
+        row = np.concatenate([[ns_to_s(ns)], state.probe_pose.position, quaternion, state.wrench])
         with self._rows_lock:
             self._state_rows.append(row)
             full = len(self._state_rows) >= state_log.MAX_ROWS

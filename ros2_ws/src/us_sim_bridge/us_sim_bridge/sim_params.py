@@ -40,6 +40,8 @@ SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("reset_clock_grid_s", 0.0, "> 0: each reset starts the clock at the next multiple of this "
                   "(a placement's sim times then do not depend on how long the sim ran before); "
                   "0: one physics step after the previous end", "s", 0.0, 1.0e6),
+    ParameterSpec("reset_clock_base_s", 0.0, "no reset starts the clock before this (a power of two that "
+                  "reset_clock_grid_s divides keeps every placement's times in one float64 binade)", "s", 0.0, 1.0e9),
     ParameterSpec("clock_offset_s", 0.0, "added to the sim clock (/clock and every stamp); a change makes the "
                   "clock jump by the difference at once (fault injection: a clock step)", "s", -1.0e6, 1.0e6,
                   dynamic=True),
@@ -110,7 +112,8 @@ class SimNodeParams:
                             command_timeout_s=float(self["command_timeout_s"]),
                             hand_wrench_timeout_s=float(self["hand_wrench_timeout_s"]),
                             real_time_factor=float(self["real_time_factor"]),
-                            reset_clock_grid_s=float(self["reset_clock_grid_s"]))
+                            reset_clock_grid_s=float(self["reset_clock_grid_s"]),
+                            reset_clock_base_s=float(self["reset_clock_base_s"]))
 
     def sim_config(self) -> SimConfig:
         """The world's configuration."""

@@ -61,12 +61,13 @@ class RunnerConfig:
     hand_wrench_timeout_s: float = 0.1
     real_time_factor: float = 1.0  # 0: as fast as possible
     reset_clock_grid_s: float = 0.0  # > 0: each reset starts the clock at the next multiple of this
+    reset_clock_base_s: float = 0.0  # no reset starts the clock before this
 
     def __post_init__(self) -> None:
         if self.steps_per_state < 1:
             raise ValueError(f"steps_per_state must be >= 1, got {self.steps_per_state}")
         if not (self.image_rate_hz >= 0 and self.command_timeout_s > 0 and self.hand_wrench_timeout_s > 0
-                and self.real_time_factor >= 0 and self.reset_clock_grid_s >= 0):
+                and self.real_time_factor >= 0 and self.reset_clock_grid_s >= 0 and self.reset_clock_base_s >= 0):
             raise ValueError(f"invalid runner timing {self}")
 
 
@@ -203,9 +204,12 @@ class SimRunner:
         """Load a scenario (the world at its start pose, inputs cleared); returns the first state.
 
         The clock goes on from one step after the previous scenario's end, or from the next whole
-        multiple of ``reset_clock_grid_s`` after that (so that a placement's sim times, and the
-        floating-point rounding of every time difference in the graph, do not depend on how long
-        the sim ran before it).
+        multiple of ``reset_clock_grid_s`` after that (so that a placement's sim times do not depend
+        on how long the sim ran before it), and never from before ``reset_clock_base_s``. A power-of-
+        two base that the grid divides keeps every placement's times in one binade of float64
+        (for fewer than base / grid resets): a time in seconds then rounds the same way in each, so
+        the k-th placement computes what the first would, to the bit, in every node that turns its
+        stamps into seconds translation-exactly (`us_common.ros.conversions.ns_to_s`).
 
         Raises:
             ValueError: the scenario is invalid or out of reach; the world stays as it was.
@@ -218,6 +222,7 @@ class SimRunner:
                 grid_ns = round(self.config.reset_clock_grid_s * 1e9)
                 if grid_ns > 0:  # the next whole multiple: a placement's times do not depend on the past
                     self._offset_ns = -(-self._offset_ns // grid_ns) * grid_ns
+                self._offset_ns = max(self._offset_ns, round(self.config.reset_clock_base_s * 1e9))
             self._loaded = True
             self._command = np.zeros(7)
             self._command_ns = _NEVER

@@ -27,10 +27,13 @@ METHOD_SETS = {"iprompt": ("iprompt",), "interval": ("interval",), "servo": ("se
                "both": ("iprompt", "interval"), "all": ("iprompt", "interval", "servo")}
 MODEL_FILES = {"iprompt": "iprompt.npz", "interval": "interval.npz"}  # as usscan train writes them
 REAL_TIME_FACTOR = 3.0  # the lockstep's cap; this machine's graph answers at about 1 x real time
-# lockstep: each placement starts at a whole multiple of this much sim time (a trial with its settling
-# is at most ~65 s, the start-up at most STARTUP_TIMEOUT_S x the cap), so its times, and how every time
-# difference in the graph rounds, do not depend on what ran before it
-RESET_CLOCK_GRID_S = 1000.0
+# lockstep: the k-th placement of a graph starts at 2^20 s + k x 1024 s of sim time (a trial with its
+# settling is at most ~65 s, the start-up at most STARTUP_TIMEOUT_S x the cap). Its times then do not
+# depend on what ran before it, and they all lie in [2^20, 2^21) s, one binade of float64 (for 1023
+# placements per graph start): a time in seconds has the same fractional rounding in every placement,
+# so a trial computes the same to the bit whatever trials ran before it on the graph (`--jobs`)
+RESET_CLOCK_GRID_S = 1024.0
+RESET_CLOCK_BASE_S = 2.0 ** 20
 NAVIGATOR = "navigator"
 #: the confidence map's rate in a scan (Hz of sim time; every third 30 Hz image): the navigator judges the
 #: image's quality and contact from it, which changes over tenths of a second; the map is the graph's
@@ -86,6 +89,7 @@ def graph_specs(scenario_file: Path, real_time_factor: float = REAL_TIME_FACTOR,
     return [
         *robot_graph_specs(scenario_file, real_time_factor, frame_consumers=(NAVIGATOR,) if lockstep else None,
                            reset_clock_grid_s=RESET_CLOCK_GRID_S if lockstep else 0.0,
+                           reset_clock_base_s=RESET_CLOCK_BASE_S if lockstep else 0.0,
                            confidence_rate_hz=CONFIDENCE_RATE_HZ),
         NodeSpec("us_promp_core", "promp_navigator", name=NAVIGATOR, params_files=["config/navigator.yaml"],
                  # lockstep: its clock is the /probe/pose stamps, so it needs no /clock (250 callbacks/s less)

@@ -51,6 +51,9 @@ def path_length_m(positions: np.ndarray) -> float:
     return float(np.sum(np.linalg.norm(np.diff(positions, axis=0), axis=1))) if len(positions) > 1 else 0.0
 
 
+FINAL_STATES = ("centred", "failed")  # the navigator's states that end a scan
+
+
 @dataclass
 class ScanRecord:
     """What one scan produced, on the sim clock (s); filled while the scan runs.
@@ -67,12 +70,14 @@ class ScanRecord:
         hard_limit_n: the controller's force limit.
         seroma_probe_m: the ground-truth seroma centre (probe frame) of the first image at or after the end.
         visible: the ground-truth mask of that image shows the seroma.
-        features_t, features: /us/features during the scan ([area, lateral, depth, visible]).
+        features_t, features: /us/features of the images after the start ([area, lateral, depth, visible]), at
+            their image's time.
         alpha_t, alpha: the mean of /scan/alpha during the scan.
         latencies_s: the navigator's image-to-target latencies (one per image).
         compute_s: the navigator core's computation for each of those images (s of wall time).
         wall_s: wall-clock seconds of the trial (reset, settling and scan).
         settled_force_n: the controller's contact force when the scan started.
+        end_status: the navigator's first final status of this scan (`note_navigator`).
     """
 
     start_s: float = 0.0
@@ -99,6 +104,28 @@ class ScanRecord:
     compute_s: list[float] = field(default_factory=list)
     wall_s: float = 0.0
     settled_force_n: float = math.nan
+    end_status: dict[str, str] | None = None
+
+    def note_navigator(self, values: dict[str, str], arrived_s: float) -> None:
+        """Keep the navigator's first final status of this scan: the scan's end.
+
+        The navigator repeats its final state at every later image, and a client reads the status only
+        after its wait returns, by which time a later one may have come: taking the newest would end
+        the scan one or more images late on a busy machine. Only a status decided at or after
+        ``start_s`` counts (a late one of the previous scan does not).
+
+        Args:
+            values: the status's key-values (``state``, ``time_s``: the sim time of its decision).
+            arrived_s: the client's sim time when it came (s), used when ``time_s`` is missing.
+        """
+        if self.end_status is not None or values.get("state") not in FINAL_STATES:
+            return
+        try:
+            decided_s = float(values.get("time_s", "nan"))
+        except ValueError:
+            decided_s = math.nan
+        if (decided_s if math.isfinite(decided_s) else arrived_s) >= self.start_s - 1e-6:
+            self.end_status = dict(values)
 
 
 @dataclass
@@ -157,6 +184,7 @@ def judge(scenario: str, method: str, record: ScanRecord, scenario_index: int = 
     # the scan ends at the navigator's last decision; the samples the session received after it (the sim
     # runs on until the session sees the end, longer on a fast machine) are not part of it
     n_wrench, n_pose = _samples_until(record.wrench_t, record.end_s), _samples_until(record.pose_t, record.end_s)
+    n_features = _samples_until(record.features_t, record.end_s)
     norms, along = (contact_forces(np.array(record.wrenches[:n_wrench]), np.array(record.wrench_rotations[:n_wrench]))
                     if n_wrench else (np.zeros(0), np.zeros(0)))
     wrench_t = np.array(record.wrench_t[:n_wrench])
@@ -179,8 +207,8 @@ def judge(scenario: str, method: str, record: ScanRecord, scenario_index: int = 
         "pose_t": [t - record.start_s for t in record.pose_t[:n_pose][keep]], "position": positions[keep].tolist(),
         "force_t": (wrench_t[keep] - record.start_s).tolist() if wrench_t.size else [],
         "force_n": along[keep].tolist(),
-        "features_t": [t - record.start_s for t in record.features_t],
-        "features": [np.asarray(f).tolist() for f in record.features],
+        "features_t": [t - record.start_s for t in record.features_t[:n_features]],
+        "features": [np.asarray(f).tolist() for f in record.features[:n_features]],
         "alpha_t": [t - record.start_s for t in record.alpha_t], "alpha": list(record.alpha),
     }
     return ScanOutcome(scenario, method, success, reason, record.state, float(duration), peak, final_force,

@@ -41,6 +41,7 @@ from std_srvs.srv import Trigger
 
 from us_common.geometry import Pose
 from us_common.ros import qos, state_log
+from us_common.ros.conversions import image_stamp_ns, ns_to_s
 
 from ..graph_client import RESEND_S, GraphClient, GraphError
 from ..orchestrator import Graph
@@ -51,7 +52,6 @@ SERVICE_TIMEOUT_S = 60.0
 STARTUP_TIMEOUT_S = 180.0  # torch and the U-Net load, the confidence kernel builds on first use
 SETTLE_S = 1.5  # sim time between the reset and the start (the force ramps from 2 N to F_d in 0.6 s)
 STOP_MARGIN_S = 2.0  # sim seconds past the navigator's own 60 s timeout before the session stops the scan
-FINAL_STATES = ("centred", "failed")
 CLOCK_BACK_S = 0.5  # a /probe/pose this much older than the newest: the sim's clock went back
 CONTROLLER = "admittance"
 
@@ -75,7 +75,6 @@ class ScanSession:
         self.wall_timeout_s = wall_timeout_s
         self.lock = threading.Lock()
         self.navigator: dict[str, str] = {}
-        self.navigator_at = 0.0  # sim time of the last navigator status
         self.controller: dict[str, str] = {}
         self.features_seen = 0
         self.moments_seen = 0  # /us/confidence_moment messages so far
@@ -126,8 +125,10 @@ class ScanSession:
             if record is not None and values.get("fault") == "force_limit":
                 record.force_limit_fault = True
         elif msg.name == NAVIGATOR:
-            self.navigator, self.navigator_at = values, self.sim_s
+            self.navigator = values
             record = self._record
+            if record is not None:
+                record.note_navigator(values, self.sim_s)
             if record is not None and values.get("state") == "scanning":
                 stamp, latency = float(values.get("image_stamp_s", "nan")), float(values.get("image_latency_s", "nan"))
                 if np.isfinite(stamp) and stamp != self._last_stamp:
@@ -165,8 +166,12 @@ class ScanSession:
     def _on_features(self, msg: Float32MultiArray) -> None:
         self.features_seen += 1
         record = self._record
-        if record is not None:
-            record.features_t.append(self.sim_s)
+        if record is None:
+            return
+        stamp = image_stamp_ns(msg)  # at the time of its image, when the features name it (else as they come)
+        t = self.sim_s if stamp is None else ns_to_s(stamp)
+        if stamp is None or t > record.start_s + 1e-6:  # the image at the start may come before or after it
+            record.features_t.append(t)
             record.features.append(np.array(msg.data, float))
 
     def _on_moment(self, _msg: Float32MultiArray) -> None:
@@ -348,10 +353,9 @@ class ScanSession:
         on_state("reset")
         wall0 = time.monotonic()
         _, settled_force = self.prepare(index, method, model)
-        record = ScanRecord(hard_limit_n=self.hard_limit_n, settled_force_n=settled_force)
+        record = ScanRecord(start_s=self.pose_s, hard_limit_n=self.hard_limit_n, settled_force_n=settled_force)
         self._last_stamp = None
         self._record = record
-        record.start_s = self.pose_s
         ok, message = self.start()
         if not ok:
             self._record = None
@@ -366,17 +370,16 @@ class ScanSession:
             s = self.navigator
             on_state(f"{s.get('stage') or s.get('state', '?')} {self.sim_s - started_at:4.1f} s")
             ended.extend(r for r in (end_when(),) if r)
-            return (bool(ended) or (self.navigator_at > started_at and s.get("state") in FINAL_STATES)
-                    or self.sim_s > deadline_s)
+            return bool(ended) or record.end_status is not None or self.sim_s > deadline_s
 
         c.wait(finished, "the scan to end", self.wall_timeout_s + TIME_LIMIT_S / 0.05)
         if ended:
             return self._ended(record, ended[0], index, scenario, method, wall0)
-        if self.navigator.get("state") not in FINAL_STATES:
+        if record.end_status is None:
             c.trigger("/scan/stop", t)
-            c.wait(lambda: self.navigator.get("state") in FINAL_STATES, "the navigator to stop", t)
-        status = dict(self.navigator)
-        end_s = float(status.get("time_s", self.sim_s))  # the sim time of its last decision
+            c.wait(lambda: record.end_status is not None, "the navigator to stop", t)
+        status = record.end_status  # the first final status: later ones repeat it at later images
+        end_s = float(status.get("time_s", self.sim_s))  # the sim time of the decision that ended the scan
         record.end_s = end_s
         record.state, record.reason = status.get("state", "failed"), status.get("reason", "none")
         record.side = float(status.get("side", 0.0) or 0.0)

@@ -143,6 +143,16 @@ def set_stamp(header: Header, ns: int) -> None:
     header.stamp.sec, header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
 
 
+def ns_to_s(ns: int) -> float:
+    """``ns`` nanoseconds in seconds, as ``sec + nanosec * 1e-9`` of a stamp gives them.
+
+    Unlike ``ns * 1e-9`` the rounding is translation-exact: two times the same whole number of
+    seconds apart within one binade of float64 keep the same fractional part, so a run started at
+    another whole second of its clock computes the same differences to the bit.
+    """
+    return float(ns // 1_000_000_000) + (ns % 1_000_000_000) * 1e-9
+
+
 def stamp_ns(header: Header) -> int:
     """A header's stamp in nanoseconds."""
     return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
