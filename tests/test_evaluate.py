@@ -1,6 +1,7 @@
 """usscan evaluate: Table I and the Wilson interval, the judging of a scan (no ROS); and the command on
-two placements with both learned methods headless (one graph start), writing results.json with the
-required fields, the table, the report and the plots."""
+two placements with both learned methods headless (two jobs, one graph start each), writing
+results.json with the required fields, the table, the report and the plots, with a trial equal to
+the same scan run alone."""
 from __future__ import annotations
 
 import json
@@ -120,9 +121,11 @@ def test_evaluate_two_placements_both_methods(tmp_path, monkeypatch):
     out = tmp_path / "eval"
     done = subprocess.run([sys.executable, "-m", "usscan", "evaluate", "--scenarios", str(tmp_path / "scenarios.json"),
                            "--models", str(tmp_path / "models"), "--method", "both", "--out", str(out),
-                           "--no-progress"], capture_output=True, text=True, timeout=1200)
+                           "--no-progress", "--jobs", "2"], capture_output=True, text=True, timeout=1200)
     assert done.returncode == 0, done.stdout + done.stderr
-    assert done.stderr.count("starting 5 nodes") == 1  # one graph start for all trials
+    assert "2 scan graphs side by side" in done.stderr
+    for k in (0, 1):  # one graph start per job for all its trials
+        assert (out / "logs" / f"job{k}.log").read_text().count("starting 5 nodes") == 1
     results = json.loads((out / "results.json").read_text())
     trials = results["trials"]
     assert [(t["scenario"], t["method"]) for t in trials] == [("s001", "iprompt"), ("s001", "interval"),
@@ -138,3 +141,16 @@ def test_evaluate_two_placements_both_methods(tmp_path, monkeypatch):
     assert (out / "summary.png").stat().st_size > 10_000
     assert len(list((out / "plots").glob("*.png"))) == 4 and len(list((out / "series").glob("*.json"))) == 4
     assert "| method | first 9 | first 12 | first 15 | all |" in done.stdout
+    # the last trial ran on job 1's graph after another placement; alone on a fresh graph it is the same
+    # to the bit: every placement starts in the same float64 binade of the sim clock
+    single = tmp_path / "single.json"
+    alone = subprocess.run([sys.executable, "-m", "usscan", "scan", "--scenario", str(tmp_path / "scenarios.json"),
+                            "--index", "1", "--models", str(tmp_path / "models"), "--method", "interval",
+                            "--out", str(single), "--log-dir", str(tmp_path / "single_logs")],
+                           capture_output=True, text=True, timeout=600)
+    assert alone.returncode in (0, 1), alone.stdout + alone.stderr
+    trial = json.loads(single.read_text())
+    assert (trial["success"], trial["reason"]) == (trials[3]["success"], trials[3]["reason"])
+    for key in ("duration_s", "path_length_mm", "peak_force_n", "final_lateral_mm", "final_elevation_mm",
+                "final_force_n"):  # a trial that depended on what ran before would differ by far more
+        assert trial[key] == pytest.approx(trials[3][key], abs=1e-9), key

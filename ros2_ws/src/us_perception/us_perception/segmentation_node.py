@@ -117,7 +117,8 @@ class SegmentationNode(Node):
         features = mask_features(mask, self._spacing)
         values = [float(v) for v in features.as_array()]
 
-        self._mask_pub.publish(image_msg(mask.astype(bool), msg.header))
+        if self._mask_pub.get_subscription_count():  # 64 KB a frame: built only for a listener
+            self._mask_pub.publish(image_msg(mask.astype(bool), msg.header))
         self._features_pub.publish(labelled_array(FEATURE_ORDER, values, stamp_ns(msg.header)))
         if features.visible:
             point = PointStamped()

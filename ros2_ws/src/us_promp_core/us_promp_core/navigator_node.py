@@ -566,6 +566,8 @@ class NavigatorNode(Node):
         return round(self._clock_s() * 1e9)
 
     def _publish_path(self, out: NavigatorOutput) -> None:
+        if not self.path_pub.get_subscription_count():  # ~100 poses an image: built only for a listener
+            return
         path = Path()
         path.header.frame_id = "world"
         set_stamp(path.header, round(self._now() * 1e9))

@@ -149,7 +149,8 @@ class SimNode(Node):
     def _publish_state(self, state: StateSample) -> None:
         ns = state.ns
         self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-        self.clock_pub.publish(self._clock_msg)
+        if self.clock_pub.get_subscription_count():  # 250 Hz; the lockstep's nodes keep time by the stamps
+            self.clock_pub.publish(self._clock_msg)
         js = self._joint_msg
         set_stamp(js.header, ns)
         js.position, js.velocity, js.effort = state.position.tolist(), state.velocity.tolist(), state.effort.tolist()
