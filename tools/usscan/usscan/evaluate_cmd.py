@@ -33,7 +33,8 @@ import json
 import math
 import sys
 import time
-from contextlib import closing
+from collections.abc import Iterator
+from contextlib import closing, contextmanager
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -68,6 +69,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     # a job of `--jobs`: these plan indices only, its trials to this file (`usscan.scan.jobs`)
     parser.add_argument("--job-trials", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--job-file", type=Path, default=None, help=argparse.SUPPRESS)
+
+
+@contextmanager
+def _exit_code(interrupted: str = "") -> Iterator[list[int]]:
+    """Yields [the exit code]: 0, or set to 3 when a node died or a service never answered and to 128 + N
+    on signal N (Ctrl-C, or SIGTERM / SIGHUP: `cli.Terminated`); either is printed and not raised, so the
+    trials so far are written after the block."""
+    from .graph_client import GraphError
+    from .orchestrator import NodeDied
+
+    code = [0]
+    try:
+        yield code
+    except (NodeDied, GraphError) as exc:
+        print(f"usscan evaluate: {exc}", file=sys.stderr)
+        code[0] = 3
+    except KeyboardInterrupt as exc:
+        print(f"usscan evaluate: interrupted{interrupted}", file=sys.stderr)
+        code[0] = 128 + getattr(exc, "signum", 2)
 
 
 class _Progress:
@@ -182,8 +202,6 @@ def run(args: argparse.Namespace) -> int:
         ValueError: a bad ``--count``, ``--real-time-factor`` or ``--jobs``.
         FileNotFoundError: a missing scenario or model file.
     """
-    from .graph_client import GraphError
-    from .orchestrator import NodeDied
     from .scan.graph import METHOD_SETS, REAL_TIME_FACTOR, model_path
     from .scan.jobs import job_count
     from .scan.table import table_markdown, table_one
@@ -226,22 +244,15 @@ def run(args: argparse.Namespace) -> int:
         write_results(out, [done[i][0] for i in sorted(done)], methods, settings)
         progress.done(running_rates([t for t, _ in done.values()], methods), _trial_line(trial))
 
-    code = 0
-    try:
+    with _exit_code("; writing the trials so far") as code:
         if jobs > 1:
-            code = _run_jobs(args, jobs, len(plan), out, add)
+            code[0] = _run_jobs(args, jobs, len(plan), out, add)
         else:
             with closing(_scans(args, args.name, args.log_dir or out / "logs", range(len(plan)), plan, models,
                                 progress.state)) as scans:  # closed at once on an exception: the graph stops
                 for k, outcome, limit_n in scans:
                     add(k, outcome.summary(), outcome.series, limit_n)
                     _write_series(out, k, outcome)
-    except (NodeDied, GraphError) as exc:
-        print(f"usscan evaluate: {exc}", file=sys.stderr)
-        code = 3
-    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM / SIGHUP (`cli.Terminated`)
-        print("usscan evaluate: interrupted; writing the trials so far", file=sys.stderr)
-        code = 128 + getattr(exc, "signum", 2)
     progress.close()
     trials, series = [done[i][0] for i in sorted(done)], [done[i][1] for i in sorted(done)]
     settings["wall_s"] = time.monotonic() - started
@@ -249,7 +260,7 @@ def run(args: argparse.Namespace) -> int:
     report = write_report(out, trials, series, scenarios, methods, settings, not args.no_plots, hard_limit[0])
     print(table_markdown(table_one(trials, methods)))
     print(f"{len(trials)} trials in {settings['wall_s'] / 60:.1f} min; results {results}, report {report}")
-    return code
+    return code[0]
 
 
 def _trial_line(trial: dict) -> str:
@@ -325,8 +336,6 @@ def _run_jobs(args: argparse.Namespace, jobs: int, trials: int, out: Path, add) 
 def _run_job(args: argparse.Namespace, plan: list, models: dict[str, str], out: Path) -> int:
     """One job of ``--jobs``: the plan trials ``--job-trials`` on one graph, each written to ``--job-file``
     (and its series to DIR/series) as it ends. Returns 0, 3 when the graph failed, 128 + N on signal N."""
-    from .graph_client import GraphError
-    from .orchestrator import NodeDied
     from .scan.jobs import write_job_file
 
     if args.job_file is None:
@@ -339,24 +348,15 @@ def _run_job(args: argparse.Namespace, plan: list, models: dict[str, str], out: 
         raise ValueError(f"--job-trials {args.job_trials!r}: the plan has {len(plan)} trials")
     entries: list[dict] = []
     settings = {"hard_limit_n": 20.0}
-    code = 0
-    try:
-        with closing(_scans(args, args.name, args.log_dir or out / "logs", indices, plan, models,
-                            lambda text: None)) as scans:
-            for k, outcome, limit_n in scans:
-                entries.append({"plan_index": k, "trial": outcome.summary(),
-                                "series_file": _write_series(out, k, outcome)})
-                settings["hard_limit_n"] = limit_n
-                write_job_file(args.job_file, entries, settings)
-                print(_trial_line(entries[-1]["trial"]), file=sys.stderr, flush=True)
-    except (NodeDied, GraphError) as exc:
-        print(f"usscan evaluate: {exc}", file=sys.stderr)
-        code = 3
-    except KeyboardInterrupt as exc:
-        print("usscan evaluate: interrupted", file=sys.stderr)
-        code = 128 + getattr(exc, "signum", 2)
+    with _exit_code() as code, closing(_scans(args, args.name, args.log_dir or out / "logs", indices, plan,
+                                              models, lambda text: None)) as scans:
+        for k, outcome, limit_n in scans:
+            entries.append({"plan_index": k, "trial": outcome.summary(), "series_file": _write_series(out, k, outcome)})
+            settings["hard_limit_n"] = limit_n
+            write_job_file(args.job_file, entries, settings)
+            print(_trial_line(entries[-1]["trial"]), file=sys.stderr, flush=True)
     write_job_file(args.job_file, entries, settings)
-    return code
+    return code[0]
 
 
 def run_faults(args: argparse.Namespace, fault_sets: list, scenarios: list, methods: tuple[str, ...],
@@ -367,8 +367,6 @@ def run_faults(args: argparse.Namespace, fault_sets: list, scenarios: list, meth
     Returns:
         0, 3 when the graph failed, 128 + the signal when interrupted.
     """
-    from .graph_client import GraphError
-    from .orchestrator import NodeDied
     from .scan.fault_trials import FAULT_GRAPH_ENV, fault_graph_specs, fault_trial
     from .scan.faults import fault_table, fault_table_markdown, set_label
     from .scan.graph import scan_graph
@@ -382,7 +380,6 @@ def run_faults(args: argparse.Namespace, fault_sets: list, scenarios: list, meth
     hard_limit = 20.0
     started = time.monotonic()
     plan = [(f, i, s, m) for f in fault_sets for i, s in enumerate(scenarios) for m in methods]
-    code = 0
 
     def write() -> Path:
         settings["wall_s"] = time.monotonic() - started
@@ -391,7 +388,7 @@ def run_faults(args: argparse.Namespace, fault_sets: list, scenarios: list, meth
                                    indent=1) + "\n")
         return path
 
-    try:
+    with _exit_code("; writing the trials so far") as code:
         specs = fault_graph_specs(args.scenarios.resolve(), args.real_time_factor)
         with scan_graph(args.scenarios, args.log_dir or out / "logs", args.name, args.real_time_factor,
                         lockstep=False, specs=specs, env=FAULT_GRAPH_ENV) as session:
@@ -410,12 +407,6 @@ def run_faults(args: argparse.Namespace, fault_sets: list, scenarios: list, meth
                 progress.done(f"{sum(t['checks_ok'] for t in trials)}/{len(trials)} held",
                               f"[{label}] {held}{stop}; {outcome_line(SimpleNamespace(**trial))}")
             progress.close()
-    except (NodeDied, GraphError) as exc:
-        print(f"usscan evaluate: {exc}", file=sys.stderr)
-        code = 3
-    except KeyboardInterrupt as exc:
-        print("usscan evaluate: interrupted; writing the trials so far", file=sys.stderr)
-        code = 128 + getattr(exc, "signum", 2)
     results = write()
     table = fault_table_markdown(fault_table(trials), hard_limit)
     lines = ["# Scans under faults", "", table, "", "| # | fault | scenario | method | rules | outcome | reason | "
@@ -428,4 +419,4 @@ def run_faults(args: argparse.Namespace, fault_sets: list, scenarios: list, meth
     (out / "faults.md").write_text("\n".join(lines) + "\n")
     print(table)
     print(f"{len(trials)} fault trials in {settings['wall_s'] / 60:.1f} min; results {results}, table {out / 'faults.md'}")
-    return code
+    return code[0]
