@@ -127,7 +127,8 @@ class ConfidenceNode(Node):
                                 np.concatenate([confidence_moment(conf).as_array(), contact.as_array()]),
                                 stamp_ns(header))
         with quiet_shutdown(self.context):
-            self._conf_pub.publish(image_msg(conf.astype(np.float32), header))
+            if self._conf_pub.get_subscription_count():  # 256 KB a map: built only for a listener
+                self._conf_pub.publish(image_msg(conf.astype(np.float32), header))
             self._moment_pub.publish(moment)
             self._done.publish(header.stamp)
 
