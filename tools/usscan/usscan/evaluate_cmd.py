@@ -18,8 +18,9 @@ runs free, at 1 x real time by default); DIR/results.json then holds the fault t
 table (fault, trials, successes, rules held, peak force, worst stop time, outcomes), DIR/faults.md
 the table and every trial, and the table is printed.
 
-``--jobs N`` runs N scan graphs side by side, each on a ROS domain of its own and on every N-th trial
-(`usscan.scan.jobs`; the default, 0, is one per CPU): each graph is in the sim's lockstep, so the
+``--jobs N`` runs N scan graphs side by side, each on a ROS domain of its own, each taking the next
+trial of the plan when it is free (`usscan.scan.jobs`; the default, 0, is one per CPU): each graph
+is in the sim's lockstep and a trial does not depend on what ran before it on its graph, so the
 trials are the same as with one graph, in the same order, and only the wall time changes.
 
 A progress bar shows the trials done and the running success rate of each method. Exit code 0
@@ -64,8 +65,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--name", default="evaluate", help="name to join the graph by (default 'evaluate')")
     parser.add_argument("--no-progress", action="store_true", help="plain lines instead of a progress bar")
     parser.add_argument("--jobs", type=int, default=0, metavar="N",
-                        help="scan graphs run side by side, each on every N-th trial (default 0: one per CPU; "
-                             "the lockstep keeps every trial the same; --faults runs one)")
+                        help="scan graphs run side by side, each taking the next trial when it is free (default 0: "
+                             "one per CPU; every trial stays the same; --faults runs one)")
     # a job of `--jobs`: these plan indices only, its trials to this file (`usscan.scan.jobs`)
     parser.add_argument("--job-trials", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--job-file", type=Path, default=None, help=argparse.SUPPRESS)
@@ -301,19 +302,19 @@ def _run_jobs(args: argparse.Namespace, jobs: int, trials: int, out: Path, add) 
     job's graph failed, else 0 (a Ctrl-C reaches the jobs and is raised again once they stopped)."""
     import os
 
-    from .scan.jobs import Job, job_domains, read_job_file, run_jobs, split_plan
+    from .scan.jobs import Job, job_domains, read_job_file, run_jobs
 
     log_dir = (args.log_dir or out / "logs").resolve()
     (out / "jobs").mkdir(exist_ok=True)
     log_dir.mkdir(parents=True, exist_ok=True)
     base = int(os.environ.get("ROS_DOMAIN_ID") or 0)
     specs = []
-    for k, (indices, domain) in enumerate(zip(split_plan(trials, jobs), job_domains(jobs, base))):
+    for k, domain in enumerate(job_domains(jobs, base)):
         command = [sys.executable, "-m", "usscan", "evaluate", "--scenarios", str(args.scenarios.resolve()),
                    "--method", args.method, "--out", str(out), "--count", str(args.count),
                    "--real-time-factor", repr(args.real_time_factor), "--no-plots", "--no-progress",
                    "--log-dir", str(log_dir / f"job{k}"), "--name", f"{args.name}-{k}", "--jobs", "1",
-                   "--job-trials", ",".join(map(str, indices)), "--job-file", str(out / "jobs" / f"job{k}.json")]
+                   "--job-trials", "-", "--job-file", str(out / "jobs" / f"job{k}.json")]
         if args.models is not None:
             command += ["--models", str(args.models.resolve())]
         specs.append(Job(command, {**os.environ, "ROS_DOMAIN_ID": str(domain)}, out / "jobs" / f"job{k}.json",
@@ -325,7 +326,7 @@ def _run_jobs(args: argparse.Namespace, jobs: int, trials: int, out: Path, add) 
         series = json.loads((out / "series" / e["series_file"]).read_text())
         add(int(e["plan_index"]), e["trial"], series, float(settings.get("hard_limit_n", 20.0)))
 
-    codes = run_jobs(specs, entry)
+    codes = run_jobs(specs, trials, entry)
     failed = [k for k, c in enumerate(codes) if c != 0]
     for k in failed:
         print(f"usscan evaluate: job {k} exited {codes[k]} after {len(read_job_file(specs[k].job_file)['entries'])} "
@@ -334,18 +335,25 @@ def _run_jobs(args: argparse.Namespace, jobs: int, trials: int, out: Path, add) 
 
 
 def _run_job(args: argparse.Namespace, plan: list, models: dict[str, str], out: Path) -> int:
-    """One job of ``--jobs``: the plan trials ``--job-trials`` on one graph, each written to ``--job-file``
+    """One job of ``--jobs``: the plan trials ``--job-trials`` (comma-separated plan indices, or '-': one per
+    line on stdin, as the parent hands them out, until EOF) on one graph, each written to ``--job-file``
     (and its series to DIR/series) as it ends. Returns 0, 3 when the graph failed, 128 + N on signal N."""
     from .scan.jobs import write_job_file
 
     if args.job_file is None:
         raise ValueError("--job-trials needs --job-file")
-    try:
-        indices = [int(v) for v in args.job_trials.split(",") if v.strip()]
-    except ValueError:
-        raise ValueError(f"--job-trials {args.job_trials!r}: expected comma-separated plan indices") from None
-    if any(not 0 <= k < len(plan) for k in indices):
-        raise ValueError(f"--job-trials {args.job_trials!r}: the plan has {len(plan)} trials")
+
+    def plan_index(text: str) -> int:
+        try:
+            k = int(text)
+        except ValueError:
+            raise ValueError(f"--job-trials: {text.strip()!r} is not a plan index") from None
+        if not 0 <= k < len(plan):
+            raise ValueError(f"--job-trials: {k} is not a trial of the plan's {len(plan)}")
+        return k
+
+    indices = ((plan_index(line) for line in sys.stdin if line.strip()) if args.job_trials == "-"
+               else [plan_index(v) for v in args.job_trials.split(",") if v.strip()])
     entries: list[dict] = []
     settings = {"hard_limit_n": 20.0}
     with _exit_code() as code, closing(_scans(args, args.name, args.log_dir or out / "logs", indices, plan,

@@ -3,26 +3,31 @@
 One scan graph keeps this machine's two cores about 80 % busy: its lockstep is a chain (the sim
 waits for the controller, the next image for the navigator), so a core idles while the other
 answers. N graphs run side by side, each in a child ``usscan evaluate`` on a ROS domain of its own
-(``ROS_DOMAIN_ID`` = base + k: no topic, service or discovery traffic crosses between them), each on
-every N-th trial of the plan. Each graph runs in the sim's lockstep, so its trials are the same
-whatever the others do to its speed: only the wall time changes.
+(``ROS_DOMAIN_ID`` = base + k: no topic, service or discovery traffic crosses between them). The
+parent hands out the plan's trials in order, the next one to whichever child has finished its last
+(one plan index per line on the child's stdin; EOF: no more), so the jobs end within about one
+trial of each other. Each graph runs in the sim's lockstep and a trial does not depend on the
+trials before it on its graph, so the trials are the same on any number of jobs: only the wall
+time changes.
 
 A job writes its trials to a job file (`write_job_file`, atomically after each trial) that the
-parent reads while the jobs run, for its progress bar and for results.json in plan order.
+parent reads while the jobs run, for the hand-out, its progress bar and results.json in plan order.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import subprocess
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 MAX_DOMAIN_ID = 232  # the largest ROS domain id of the default port mapping (7400 + 250 d + ...)
-POLL_S = 0.5  # how often the parent reads the job files (wall s)
+POLL_S = 0.2  # how often the parent reads the job files (wall s): a job waits this long at most for its next trial
 STOP_WAIT_S = 120.0  # after a Ctrl-C, how long a job may take to write its trials and stop its graph
 
 
@@ -38,11 +43,6 @@ def job_count(requested: int, trials: int, cpus: int | None = None) -> int:
     if requested == 0:
         requested = cpus if cpus is not None else len(os.sched_getaffinity(0))
     return max(1, min(requested, trials))
-
-
-def split_plan(trials: int, jobs: int) -> list[list[int]]:
-    """The plan indices of each job: every ``jobs``-th trial (job k: k, k + jobs, ...)."""
-    return [list(range(k, trials, jobs)) for k in range(jobs)]
 
 
 def job_domains(jobs: int, base: int) -> list[int]:
@@ -73,42 +73,64 @@ def read_job_file(path: Path) -> dict:
 
 @dataclass
 class Job:
-    """One child ``usscan evaluate`` and where it reports."""
+    """One child ``usscan evaluate`` (reading its trials' plan indices from stdin) and where it reports."""
 
     command: list[str]
     env: dict[str, str]
     job_file: Path
     log_file: Path
     process: subprocess.Popen | None = None
+    given: int = 0  # trials handed to it
+    done: int = 0  # trials it has written
 
 
-def run_jobs(jobs: Sequence[Job], on_entry: Callable[[dict, dict], None], poll_s: float = POLL_S) -> list[int]:
-    """Start every job, hand each new trial to ``on_entry(entry, job settings)`` as its job writes it,
-    and return the jobs' exit codes once all have ended.
+def run_jobs(jobs: Sequence[Job], trials: int, on_entry: Callable[[dict, dict], None],
+             poll_s: float = POLL_S) -> list[int]:
+    """Start every job, hand out the plan indices 0 .. ``trials`` - 1 in order, each to a job that has
+    written all it was given, pass each new trial to ``on_entry(entry, job settings)`` as its job
+    writes it, and return the jobs' exit codes once all have ended.
 
-    A Ctrl-C (or `usscan.cli.Terminated`) is passed on to the jobs as SIGINT: each writes the trials
-    it has and stops its graph; their trials are collected, then the interrupt is raised again.
+    A job that exits early gets no more trials (the others take the rest; the trial it had is not
+    written). A Ctrl-C (or `usscan.cli.Terminated`) is passed on to the jobs as SIGINT: each writes
+    the trials it has and stops its graph; their trials are collected, then the interrupt is raised
+    again.
     """
-    seen: set[tuple[int, int]] = set()
+    pending = deque(range(trials))
 
     def collect() -> None:
-        for k, job in enumerate(jobs):
+        for job in jobs:
             doc = read_job_file(job.job_file)
-            for entry in doc["entries"]:
-                key = (k, int(entry["plan_index"]))
-                if key not in seen:
-                    seen.add(key)
-                    on_entry(entry, doc["settings"])
+            for entry in doc["entries"][job.done:]:
+                on_entry(entry, doc["settings"])
+            job.done = max(job.done, len(doc["entries"]))
+
+    def hand_out() -> None:
+        for job in jobs:
+            stdin = job.process.stdin
+            if stdin.closed or job.done < job.given:
+                continue
+            try:
+                if pending and job.process.poll() is None:
+                    stdin.write(f"{pending.popleft()}\n")
+                    stdin.flush()
+                    job.given += 1
+                else:
+                    stdin.close()  # no more: the job stops its graph and exits
+            except OSError:  # a broken pipe: the job is gone, the others take the rest
+                with contextlib.suppress(OSError):
+                    stdin.close()
 
     try:
         for job in jobs:
             job.job_file.unlink(missing_ok=True)
             with open(job.log_file, "ab") as log:
-                job.process = subprocess.Popen(job.command, env=job.env, stdin=subprocess.DEVNULL, stdout=log,
-                                               stderr=subprocess.STDOUT)
+                job.process = subprocess.Popen(job.command, env=job.env, stdin=subprocess.PIPE, stdout=log,
+                                               stderr=subprocess.STDOUT, text=True)
+        hand_out()
         while any(job.process.poll() is None for job in jobs):
             time.sleep(poll_s)
             collect()
+            hand_out()
     except KeyboardInterrupt:
         for job in jobs:
             if job.process is not None and job.process.poll() is None:
