@@ -56,6 +56,7 @@ def test_job_count_defaults_to_one_per_cpu_and_never_exceeds_the_trials():
     assert job_count(0, 72, cpus=2) == 2
     assert job_count(3, 72, cpus=2) == 3  # asked for
     assert job_count(4, 3) == 3 and job_count(0, 1, cpus=8) == 1 and job_count(1, 0) == 1
+    assert job_count(0, 100, cpus=64) == 8  # each graph holds about 1.3 GB
     with pytest.raises(ValueError, match="--jobs"):
         job_count(-1, 4)
 

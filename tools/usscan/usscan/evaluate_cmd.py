@@ -66,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="plain lines instead of a progress bar")
     parser.add_argument("--jobs", type=int, default=0, metavar="N",
                         help="scan graphs run side by side, each taking the next trial when it is free (default 0: "
-                             "one per CPU; every trial stays the same; --faults runs one)")
+                             "one per CPU, at most 8; every trial stays the same; --faults runs one)")
     # a job of `--jobs`: these plan indices only, its trials to this file (`usscan.scan.jobs`)
     parser.add_argument("--job-trials", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--job-file", type=Path, default=None, help=argparse.SUPPRESS)

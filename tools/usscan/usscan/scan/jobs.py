@@ -28,12 +28,13 @@ from pathlib import Path
 
 MAX_DOMAIN_ID = 232  # the largest ROS domain id of the default port mapping (7400 + 250 d + ...)
 POLL_S = 0.2  # how often the parent reads the job files (wall s): a job waits this long at most for its next trial
+AUTO_MAX_JOBS = 8  # --jobs 0 takes one per CPU up to this many (each graph holds about 1.3 GB)
 STOP_WAIT_S = 120.0  # after a Ctrl-C, how long a job may take to write its trials and stop its graph
 
 
 def job_count(requested: int, trials: int, cpus: int | None = None) -> int:
-    """How many graphs to run: ``requested``, or with 0 one per CPU this process may use; never more
-    than there are trials, at least 1.
+    """How many graphs to run: ``requested``, or with 0 one per CPU this process may use (at most
+    `AUTO_MAX_JOBS`); never more than there are trials, at least 1.
 
     Raises:
         ValueError: ``requested`` < 0.
@@ -41,7 +42,7 @@ def job_count(requested: int, trials: int, cpus: int | None = None) -> int:
     if requested < 0:
         raise ValueError(f"--jobs must be >= 0 (0: one per CPU), got {requested}")
     if requested == 0:
-        requested = cpus if cpus is not None else len(os.sched_getaffinity(0))
+        requested = min(AUTO_MAX_JOBS, cpus if cpus is not None else len(os.sched_getaffinity(0)))
     return max(1, min(requested, trials))
 
 
