@@ -138,6 +138,7 @@ def test_evaluate_two_placements_both_methods(tmp_path, monkeypatch):
     assert all(row["all"]["trials"] == 2 for row in results["table"])
     report = (out / "report.md").read_text()
     assert "## Table I" in report and "| interval |" in report and "95 % interval" in report
+    assert "2 graphs side by side" in report
     assert (out / "summary.png").stat().st_size > 10_000
     assert len(list((out / "plots").glob("*.png"))) == 4 and len(list((out / "series").glob("*.json"))) == 4
     assert "| method | first 9 | first 12 | first 15 | all |" in done.stdout

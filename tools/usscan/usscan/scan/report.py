@@ -157,11 +157,13 @@ def markdown_report(trials: Sequence[dict], rows: Sequence[TableRow], settings: 
     Returns:
         The Markdown text.
     """
+    jobs = int(settings.get("jobs", 1))
+    graphs = "one graph start" if jobs == 1 else f"{jobs} graphs side by side, one start each"
     lines = ["# Evaluation of the autonomous scan", "",
              f"Scenarios `{settings['scenarios']}` ({settings['placements']} placements), models "
-             f"`{settings['models']}`, methods {', '.join(settings['methods'])}; sim at "
+             f"`{settings['models']}`, methods {', '.join(settings['methods'])}; the sim's lockstep, capped at "
              f"{settings['real_time_factor']:g} x real time; {len(trials)} trials in {settings['wall_s'] / 60:.1f} min "
-             f"of wall time (one graph start).", "",
+             f"of wall time ({graphs}).", "",
              "## Table I (success rate over the first 9, 12, 15 placements, and all)", "", table_markdown(rows), ""]
     lines += ["## Failures, forces, latency", "",
               "| method | failures (reason: count) | peak force max (N) | force limit reached | median duration of "
