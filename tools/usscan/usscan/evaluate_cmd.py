@@ -252,8 +252,9 @@ def run(args: argparse.Namespace) -> int:
             with closing(_scans(args, args.name, args.log_dir or out / "logs", range(len(plan)), plan, models,
                                 progress.state)) as scans:  # closed at once on an exception: the graph stops
                 for k, outcome, limit_n in scans:
-                    add(k, outcome.summary(), outcome.series, limit_n)
-                    _write_series(out, k, outcome)
+                    trial = outcome.summary()
+                    add(k, trial, outcome.series, limit_n)
+                    _write_series(out, k, trial, outcome.series)
     progress.close()
     trials, series = [done[i][0] for i in sorted(done)], [done[i][1] for i in sorted(done)]
     settings["wall_s"] = time.monotonic() - started
@@ -270,16 +271,12 @@ def _trial_line(trial: dict) -> str:
     return outcome_line(SimpleNamespace(**trial))
 
 
-def _series_name(k: int, trial: dict) -> str:
+def _write_series(out: Path, k: int, trial: dict, series: dict) -> str:
+    """DIR/series/<nnn>_<scenario>_<method>.json of plan trial ``k``; returns the file name."""
     from .scan.report import trial_plot_name
 
-    return trial_plot_name(k, trial).replace(".png", ".json")
-
-
-def _write_series(out: Path, k: int, outcome) -> str:
-    """DIR/series/<nnn>_<scenario>_<method>.json of plan trial ``k``; returns the file name."""
-    name = _series_name(k, outcome.summary())
-    (out / "series" / name).write_text(json.dumps(outcome.series) + "\n")
+    name = trial_plot_name(k, trial).replace(".png", ".json")
+    (out / "series" / name).write_text(json.dumps(series) + "\n")
     return name
 
 
@@ -302,24 +299,25 @@ def _run_jobs(args: argparse.Namespace, jobs: int, trials: int, out: Path, add) 
     job's graph failed, else 0 (a Ctrl-C reaches the jobs and is raised again once they stopped)."""
     import os
 
-    from .scan.jobs import Job, job_domains, read_job_file, run_jobs
+    from .scan.jobs import Job, job_domains, run_jobs
 
     log_dir = (args.log_dir or out / "logs").resolve()
     (out / "jobs").mkdir(exist_ok=True)
     log_dir.mkdir(parents=True, exist_ok=True)
     base = int(os.environ.get("ROS_DOMAIN_ID") or 0)
+    domains = job_domains(jobs, base)
     specs = []
-    for k, domain in enumerate(job_domains(jobs, base)):
+    for k, domain in enumerate(domains):
+        job_file = out / "jobs" / f"job{k}.json"
         command = [sys.executable, "-m", "usscan", "evaluate", "--scenarios", str(args.scenarios.resolve()),
                    "--method", args.method, "--out", str(out), "--count", str(args.count),
                    "--real-time-factor", repr(args.real_time_factor), "--no-plots", "--no-progress",
                    "--log-dir", str(log_dir / f"job{k}"), "--name", f"{args.name}-{k}", "--jobs", "1",
-                   "--job-trials", "-", "--job-file", str(out / "jobs" / f"job{k}.json")]
+                   "--job-trials", "-", "--job-file", str(job_file)]
         if args.models is not None:
             command += ["--models", str(args.models.resolve())]
-        specs.append(Job(command, {**os.environ, "ROS_DOMAIN_ID": str(domain)}, out / "jobs" / f"job{k}.json",
-                         log_dir / f"job{k}.log"))
-    print(f"{jobs} scan graphs side by side (ROS domains {', '.join(str(job_domains(jobs, base)[k]) for k in range(jobs))}; "
+        specs.append(Job(command, {**os.environ, "ROS_DOMAIN_ID": str(domain)}, job_file, log_dir / f"job{k}.log"))
+    print(f"{jobs} scan graphs side by side (ROS domains {', '.join(map(str, domains))}; "
           f"logs in {log_dir}/job<k>.log)", file=sys.stderr)
 
     def entry(e: dict, settings: dict) -> None:
@@ -329,8 +327,8 @@ def _run_jobs(args: argparse.Namespace, jobs: int, trials: int, out: Path, add) 
     codes = run_jobs(specs, trials, entry)
     failed = [k for k, c in enumerate(codes) if c != 0]
     for k in failed:
-        print(f"usscan evaluate: job {k} exited {codes[k]} after {len(read_job_file(specs[k].job_file)['entries'])} "
-              f"trials (its log: {specs[k].log_file})", file=sys.stderr)
+        print(f"usscan evaluate: job {k} exited {codes[k]} after {specs[k].done} trials (its log: {specs[k].log_file})",
+              file=sys.stderr)
     return 3 if failed else 0
 
 
@@ -359,7 +357,8 @@ def _run_job(args: argparse.Namespace, plan: list, models: dict[str, str], out: 
     with _exit_code() as code, closing(_scans(args, args.name, args.log_dir or out / "logs", indices, plan,
                                               models, lambda text: None)) as scans:
         for k, outcome, limit_n in scans:
-            entries.append({"plan_index": k, "trial": outcome.summary(), "series_file": _write_series(out, k, outcome)})
+            trial = outcome.summary()
+            entries.append({"plan_index": k, "trial": trial, "series_file": _write_series(out, k, trial, outcome.series)})
             settings["hard_limit_n"] = limit_n
             write_job_file(args.job_file, entries, settings)
             print(_trial_line(entries[-1]["trial"]), file=sys.stderr, flush=True)
