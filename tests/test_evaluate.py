@@ -41,6 +41,26 @@ def test_the_summary_figure_draws_a_perfect_score(tmp_path):
     assert (tmp_path / "summary.png").stat().st_size > 10_000
 
 
+def test_trial_figures_drawn_on_two_processes(tmp_path):
+    """Each figure once, by two drawing processes; a figure that cannot be drawn fails the call."""
+    from us_sim_bridge.scenario import generate_scenarios as scenarios
+    from usscan.scan.report import plot_trials
+
+    scenario = scenarios(1, seed=5)[0]
+    t = list(np.linspace(0.0, 4.0, 50))
+    series = {"position": [[0.45 + 1e-3 * k, 0.02, 0.1] for k in range(50)], "force_t": t, "force_n": [5.0] * 50,
+              "features_t": t, "features": [[2e-4, 1e-3, 0.02, 0.5]] * 50, "alpha_t": t, "alpha": [0.5] * 50}
+    trial = {"scenario": scenario.name, "method": "interval", "success": True, "reason": "none", "duration_s": 4.0,
+             "force_setpoint_n": 5.0, "peak_force_n": 5.2, "final_lateral_mm": 0.1, "final_elevation_mm": -0.2}
+    paths = [tmp_path / f"{k:03d}.png" for k in range(5)]
+    plot_trials([(p, trial, series, scenario) for p in paths], workers=2)
+    assert all(p.stat().st_size > 10_000 for p in paths)
+    with pytest.raises(RuntimeError, match="1 of 2 figure-drawing processes failed"):
+        plot_trials([(tmp_path / "a.png", trial, series, scenario), (tmp_path / "b.png", {}, series, scenario)],
+                    workers=2)
+    assert (tmp_path / "a.png").is_file()  # the other process still drew its figure
+
+
 def test_table_one_groups_the_first_trials_per_method():
     trials = [{"method": m, "success": i % 3 != 0} for i in range(15) for m in ("interval", "servo")]
     rows = table_one(trials, ("interval", "servo"))

@@ -173,7 +173,7 @@ def write_report(out: Path, trials: list[dict], series: list[dict], scenarios: l
     Returns:
         The report's path.
     """
-    from .scan.report import markdown_report, plot_summary, plot_trial, trial_plot_name
+    from .scan.report import markdown_report, plot_summary, plot_trials, trial_plot_name
     from .scan.table import table_one
 
     by_name = {s.name: s for s in scenarios}
@@ -181,8 +181,8 @@ def write_report(out: Path, trials: list[dict], series: list[dict], scenarios: l
     names = [trial_plot_name(i, t) for i, t in enumerate(trials)]
     if plots:
         (out / "plots").mkdir(exist_ok=True)
-        for trial, s, name in zip(trials, series, names):
-            plot_trial(out / "plots" / name, trial, s, by_name[trial["scenario"]])
+        plot_trials([(out / "plots" / name, trial, s, by_name[trial["scenario"]])
+                     for trial, s, name in zip(trials, series, names)])
     plot_summary(out / "summary.png", trials, series, by_name, rows, hard_limit_n)
     path = out / "report.md"
     path.write_text(markdown_report(trials, rows, settings, names if plots else [""] * len(trials)))
@@ -290,7 +290,7 @@ def _scans(args: argparse.Namespace, name: str, log_dir: Path, indices, plan: li
         for k in indices:
             index, scenario, method = plan[k]
             outcome = session.scan(index, scenario.name, method, models[method],
-                                   lambda text, s=scenario.name, m=method: state(f"{s} {m}: {text}"))
+                                   lambda text, s=scenario.name, m=method: state(f"{s} {m}: {text}"), hold_after=True)
             yield k, outcome, session.hard_limit_n
 
 

@@ -5,11 +5,19 @@ Per trial (``plots/<nn>_<scenario>_<method>.png``): the probe path over the phan
 features (area, centroid lateral) and the interval model's mean alpha over scan time. Summary
 (``summary.png``): success rate per method with its 95 % interval, every path relative to its
 seroma (top view), and the peak forces against the limit.
+
+The per-trial figures have a fixed layout (no ``tight_layout``, a third of their cost) and are drawn on
+several processes at once (`plot_trials`): 72 of them took 38 s on one core, the evaluation's longest
+step after its trials.
 """
 from __future__ import annotations
 
 import math
+import os
+import pickle
 import re
+import subprocess
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -19,6 +27,8 @@ from .table import TableRow, table_markdown
 
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 COLOURS = {"iprompt": "tab:blue", "interval": "tab:orange", "servo": "tab:green"}
+FIGURES_PER_WORKER = 8  # fewer trial figures than this per extra process are drawn in this one (a worker's
+# start-up, importing matplotlib, costs about as much as 3 figures)
 
 
 def _pyplot():
@@ -91,9 +101,44 @@ def plot_trial(path: Path, trial: dict, series: dict, scenario) -> None:
     outcome = "success" if trial["success"] else f"failed: {trial['reason']}"
     fig.suptitle(f"{trial['scenario']} / {trial['method']}: {outcome}, {trial['duration_s']:.1f} s, "
                  f"final lateral {trial['final_lateral_mm']:+.1f} mm, elevation {trial['final_elevation_mm']:+.1f} mm")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.07, top=0.92, wspace=0.25, hspace=0.35)
     fig.savefig(path, dpi=80)
     plt.close(fig)
+
+
+# a drawing process: this process's sys.path, then its figures, pickled on stdin (a fresh interpreter, so
+# nothing of the caller is re-run: multiprocessing's spawn would import the caller's main script again)
+_DRAW = ("import pickle, sys; sys.path[:] = pickle.load(sys.stdin.buffer); "
+         "from usscan.scan.report import plot_trial; [plot_trial(*f) for f in pickle.load(sys.stdin.buffer)]")
+
+
+def plot_trials(figures: Sequence[tuple[Path, dict, dict, object]], workers: int | None = None) -> None:
+    """Draw trial figures (`plot_trial`), on up to ``workers`` processes at once.
+
+    Args:
+        figures: (path, trial, series, scenario) of each figure.
+        workers: processes to draw on; None: one per CPU this process may use, and no more than one per
+            ``FIGURES_PER_WORKER`` figures (1: all in this process).
+
+    Raises:
+        RuntimeError: a drawing process failed (its traceback is on stderr; the others finish first).
+    """
+    if workers is None:
+        workers = min(len(os.sched_getaffinity(0)), len(figures) // FIGURES_PER_WORKER)
+    if workers <= 1:
+        for figure in figures:
+            plot_trial(*figure)
+        return
+    procs = []
+    for k in range(workers):
+        proc = subprocess.Popen([sys.executable, "-c", _DRAW], stdin=subprocess.PIPE)
+        procs.append(proc)
+        with proc.stdin:
+            pickle.dump(sys.path, proc.stdin)
+            pickle.dump(list(figures[k::workers]), proc.stdin)
+    failed = [code for code in (proc.wait() for proc in procs) if code != 0]
+    if failed:
+        raise RuntimeError(f"{len(failed)} of {workers} figure-drawing processes failed (exit {failed[0]})")
 
 
 def plot_summary(path: Path, trials: Sequence[dict], series: Sequence[dict], scenarios: dict, rows: Sequence[TableRow],

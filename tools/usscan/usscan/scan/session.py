@@ -20,7 +20,9 @@ sim time alone. One trial (`ScanSession.scan`):
    until the navigator's status is centred or failed, or 60 s of sim time (plus a margin) pass
    (``/scan/stop``);
 4. the ground truth of the image the navigator's last decision was made on (its status'
-   ``time_s``) is taken; `outcome.judge` decides.
+   ``time_s``) is taken; `outcome.judge` decides. With ``hold_after`` the sim then holds still until the
+   next trial's reset (nothing of the graph runs between trials, so its CPU goes to a graph beside it:
+   about 0.25 s of sim time per trial ran on unused before).
 """
 from __future__ import annotations
 
@@ -331,7 +333,7 @@ class ScanSession:
 
     def scan(self, index: int, scenario: str, method: str, model: str,
              on_state: Callable[[str], None] = lambda _s: None,
-             end_when: Callable[[], str] = lambda: "") -> ScanOutcome:
+             end_when: Callable[[], str] = lambda: "", hold_after: bool = False) -> ScanOutcome:
         """One trial of placement ``index`` with ``method`` (module docstring).
 
         Args:
@@ -342,6 +344,8 @@ class ScanSession:
             on_state: called with a short state text as the scan goes on.
             end_when: polled as the scan goes on; a reason ('' = none) ends the trial as failed with it,
                 without asking the navigator (a fault took it away: `fault_trials`).
+            hold_after: once the navigator has ended the scan, hold the sim still (step 4 of the module
+                docstring); the next `scan` runs it on.
 
         Returns:
             The trial's outcome.
@@ -378,6 +382,8 @@ class ScanSession:
         if record.end_status is None:
             c.trigger("/scan/stop", t)
             c.wait(lambda: record.end_status is not None, "the navigator to stop", t)
+        if hold_after:
+            c.set_parameters("/sim", {"pause_at_s": 0.0}, t)
         status = record.end_status  # the first final status: later ones repeat it at later images
         end_s = float(status.get("time_s", self.sim_s))  # the sim time of the decision that ended the scan
         record.end_s = end_s
