@@ -14,6 +14,7 @@
       hand: false                     # also wait for the clinician's /sim/hand_wrench after each state sample
       timeout_s: 1.0                  # wall s before a silent participant is no longer waited for
     pause_at_s: -1.0                  # dynamic; hold still at this time since the last reset (-1 = never)
+    image_start_s: 0.0                # dynamic; a placement's first image this long after its reset (s)
     reset_clock_grid_s: 0.0           # > 0: each reset starts the clock at the next multiple of this
     reset_clock_base_s: 0.0           # no reset starts the clock before this (s)
     clock_offset_s: 0.0               # dynamic; added to /clock and every stamp: a change = a clock jump (faults)

@@ -131,6 +131,22 @@ def test_outputs_follow_the_state_and_image_schedules():
     assert all(no_images.step().image is None for _ in range(20))
 
 
+def test_images_start_at_the_image_start_after_each_later_reset():
+    r = runner(FakeWorld())  # images every 10 ms = 5 steps
+    r.set_image_start(0.03)  # 15 steps; applies from the next reset
+    assert r.step().image is not None  # the start-up placement keeps its images from its reset
+    start = r.reset(SCENARIO).ns
+    outputs = [r.step() for _ in range(25)]
+    images = [o.image_ns - start for o in outputs if o.image is not None]
+    assert images == [15 * STEP_NS, 20 * STEP_NS, 25 * STEP_NS]  # then on the image grid from the start
+    r.set_image_start(0.0)
+    start = r.reset(SCENARIO).ns
+    assert r.step().image is not None
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError):
+            r.set_image_start(bad)
+
+
 def test_a_command_holds_until_its_timeout_and_bad_ones_stop_the_arm():
     world = FakeWorld()
     r = runner(world, command_timeout_s=0.01)  # 5 steps

@@ -81,6 +81,7 @@ class SimNode(Node):
         self.world = SimWorld(self.params.sim_config())
         self.runner = SimRunner(self.world, self.params.runner_config())
         self.runner.set_pause_at(self.params["pause_at_s"])
+        self.runner.set_image_start(self.params["image_start_s"])
         self._clock_offset_s = self.params["clock_offset_s"]  # the clock jumps applied so far
         self.runner.jump_clock(self._clock_offset_s)
         self.runner.move_patient(self.params["patient_motion.shift_xy_m"], self.params["patient_motion.turn_rad"],
@@ -289,6 +290,8 @@ class SimNode(Node):
                                      v["patient_motion.speed_mps"], v["patient_motion.angular_speed_radps"])
             self.get_logger().info(f"the patient moves to a shift of {list(v['patient_motion.shift_xy_m'])} m and "
                                    f"a turn of {v['patient_motion.turn_rad']:g} rad")
+        if "image_start_s" in changes:
+            self.runner.set_image_start(changes["image_start_s"])
         if "pause_at_s" in changes:
             self._pause_requests += 1  # first: a sim already holding still at the new time says so again
             self.runner.set_pause_at(changes["pause_at_s"])

@@ -37,6 +37,9 @@ SPECS: tuple[ParameterSpec, ...] = (
                   "waiting for it (until it answers again)", "s", 0.01, 60.0),
     ParameterSpec("pause_at_s", -1.0, "hold still once the time since the last reset reaches this; "
                   "-1 = never (a later value lets it go on)", "s", -1.0, 1.0e6, dynamic=True),
+    ParameterSpec("image_start_s", 0.0, "the first image of a placement this long after its reset, none before "
+                  "(from the next reset on; the scan session's settling needs only its last images)", "s", 0.0,
+                  1.0e6, dynamic=True),
     ParameterSpec("reset_clock_grid_s", 0.0, "> 0: each reset starts the clock at the next multiple of this "
                   "(a placement's sim times then do not depend on how long the sim ran before); "
                   "0: one physics step after the previous end", "s", 0.0, 1.0e6),

@@ -5,7 +5,8 @@ it is older than ``command_timeout_s`` of sim time), releases the hand wrench on
 than ``hand_wrench_timeout_s``, advances the physics one step and returns what is due for
 publishing (the state every ``steps_per_state`` steps, an image every ``image_period_ns``).
 `run` repeats that, paced to ``real_time_factor`` x wall time (0: as fast as possible), until told
-to stop; it holds still while paused (`set_pause_at`: at a given scenario time). The sim clock (`now_ns`) restarts with the world at each `reset` but never goes back: it
+to stop; it holds still while paused (`set_pause_at`: at a given scenario time); a placement's images
+may start some time after its reset (`set_image_start`). The sim clock (`now_ns`) restarts with the world at each `reset` but never goes back: it
 continues one physics step after the end of the previous scenario (or at the next multiple of
 ``reset_clock_grid_s``). The sim node only converts
 messages and calls this; the inputs may come from other threads (one lock guards the world).
@@ -105,6 +106,7 @@ class SimRunner:
         self._rtf = config.real_time_factor
         self._pace_anchor: tuple[float, int] | None = None
         self._pause_at_steps = -1  # world steps at which stepping pauses (< 0: never)
+        self._image_start_ns = 0  # the first image of a placement this long after its reset
 
     @property
     def loaded(self) -> bool:
@@ -136,6 +138,19 @@ class SimRunner:
         with self._lock:
             self._pause_at_steps = -1 if scenario_time_s < 0 else round(scenario_time_s * 1e9 / self._step_ns)
             self._pace_anchor = None
+
+    def set_image_start(self, scenario_time_s: float) -> None:
+        """From the next `reset` on, the first image comes at ``scenario_time_s`` after it (then every image
+        period), none before: a client that does not need the first images of a placement (the scan's
+        settling) spares the graph their work.
+
+        Raises:
+            ValueError: a negative or non-finite time.
+        """
+        if not (math.isfinite(scenario_time_s) and scenario_time_s >= 0):
+            raise ValueError(f"the image start must be a finite time >= 0 s, got {scenario_time_s}")
+        with self._lock:
+            self._image_start_ns = round(scenario_time_s * 1e9)
 
     # ------------------------------------------------------------------ inputs
     def set_command(self, joint_velocities) -> str | None:
@@ -227,7 +242,7 @@ class SimRunner:
             self._command = np.zeros(7)
             self._command_ns = _NEVER
             self._hand_on = False
-            self._next_image_ns = self.now_ns()
+            self._next_image_ns = self.now_ns() + self._image_start_ns
             self._pace_anchor = None
             return self._state()
 

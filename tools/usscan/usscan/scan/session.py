@@ -15,7 +15,10 @@ sim time alone. One trial (`ScanSession.scan`):
 1. the navigator idles (``~/reset``) with the trial's method and model; the controller holds; the
    sim pauses, loads the placement (paused at its t = 0) and the controller re-activates;
 2. the sim runs ``SETTLE_S`` of sim time (the controller presses to the set force) and pauses;
-   the force is noted (`ScanRecord.settled_force_n`), not waited for;
+   the force is noted (`ScanRecord.settled_force_n`), not waited for. Its images start only
+   ``IMAGE_LEAD_S`` before the pause (the sim's ``image_start_s``): the navigator idles until the start
+   and needs only fresh perception then, so the graph does not segment and map the rest (at 1.5 s of
+   settling with images all along, a twelfth of an evaluation's work);
 3. ``/scan/start`` while paused; once the controller is tracking the sim runs on; the scan runs
    until the navigator's status is centred or failed, or 60 s of sim time (plus a margin) pass
    (``/scan/stop``);
@@ -52,7 +55,8 @@ from .outcome import TIME_LIMIT_S, ScanOutcome, ScanRecord, judge
 
 SERVICE_TIMEOUT_S = 60.0
 STARTUP_TIMEOUT_S = 180.0  # torch and the U-Net load, the confidence kernel builds on first use
-SETTLE_S = 1.5  # sim time between the reset and the start (the force ramps from 2 N to F_d in 0.6 s)
+SETTLE_S = 1.0  # sim time between the reset and the start (the force ramps from 2 N to 5 N in 0.6 s; 4.95 N at 1 s)
+IMAGE_LEAD_S = 0.3  # the placement's images start this long before the start: 9 images, 3 confidence maps
 STOP_MARGIN_S = 2.0  # sim seconds past the navigator's own 60 s timeout before the session stops the scan
 CLOCK_BACK_S = 0.5  # a /probe/pose this much older than the newest: the sim's clock went back
 CONTROLLER = "admittance"
@@ -256,7 +260,8 @@ class ScanSession:
         c.trigger("/admittance/set_mode/hold", t, RESEND_S)
         # the sim holds still and the controller has answered its last state: nothing is in flight,
         # so the reset controller's first state sample is the placement's first
-        held = self._pause(lambda: c.set_parameters("/sim", {"scenario_index": index, "pause_at_s": 0.0}, t),
+        held = self._pause(lambda: c.set_parameters("/sim", {"scenario_index": index, "pause_at_s": 0.0,
+                                                              "image_start_s": SETTLE_S - IMAGE_LEAD_S}, t),
                            self.pose_s, "the sim to hold still")
         c.trigger("/admittance/reset", t, RESEND_S)
         outcome: list[tuple[bool, str]] = []
