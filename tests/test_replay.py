@@ -70,6 +70,10 @@ def image_bag(tmp_path_factory, domain) -> Path:
     return Path(summary["bag"])
 
 
+def _ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
 def _bag_streams(bag: Path) -> dict[str, list]:
     streams: dict[str, list] = {}
     with AnyReader([bag]) as reader:
@@ -118,6 +122,9 @@ def test_replayed_images_reproduce_the_recorded_features(image_bag, tmp_path):
                        "--lockstep", "/us/image:/us/features", "--wait", "60")
         assert done.returncode == 0, done.stderr
         probe.wait_for(lambda: len(probe.messages("features")) >= len(images), "a reply to every image", 60.0)
+        # the probe's thread may take the last features before the last /clock (seen in CI, under load)
+        probe.wait_for(lambda: any(_ns(m.clock) == images[-1][0] for m in probe.messages("clock")),
+                       "the /clock of the last image", 30.0)
         graph.check()
         replayed = [np.asarray(m.data, np.float32) for m in probe.messages("features")]
         clock = probe.messages("clock")
@@ -125,8 +132,7 @@ def test_replayed_images_reproduce_the_recorded_features(image_bag, tmp_path):
     for i, values in recorded.items():
         np.testing.assert_allclose(replayed[i], values, rtol=4 * np.finfo(np.float32).eps, atol=1e-12,
                                    err_msg=f"frame {i}")
-    last = clock[-1].clock
-    assert last.sec * 1_000_000_000 + last.nanosec == images[-1][0]  # /clock carries the bag's log time
+    assert _ns(clock[-1].clock) == images[-1][0]  # /clock carries the bag's log time, the last one last
 
 
 def test_a_missing_or_broken_bag_and_bad_options_are_clear_errors(tmp_path):
