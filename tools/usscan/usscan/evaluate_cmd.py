@@ -67,7 +67,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--jobs", type=int, default=0, metavar="N",
                         help="scan graphs run side by side, each taking the next trial when it is free (default 0: "
                              "one per CPU, at most 8; every trial stays the same; --faults runs one)")
-    # a job of `--jobs`: these plan indices only, its trials to this file (`usscan.scan.jobs`)
+    # a job of `--jobs`: these plan indices only ('-': one per line on stdin), its trials to this file
+    # (`usscan.scan.jobs`)
     parser.add_argument("--job-trials", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--job-file", type=Path, default=None, help=argparse.SUPPRESS)
 

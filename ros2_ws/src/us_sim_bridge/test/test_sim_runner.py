@@ -140,7 +140,7 @@ def test_images_start_at_the_image_start_after_each_later_reset():
     images = [o.image_ns - start for o in outputs if o.image is not None]
     assert images == [15 * STEP_NS, 20 * STEP_NS, 25 * STEP_NS]  # then on the image grid from the start
     r.set_image_start(0.0)
-    start = r.reset(SCENARIO).ns
+    r.reset(SCENARIO)
     assert r.step().image is not None
     for bad in (-0.1, float("nan"), float("inf")):
         with pytest.raises(ValueError):

@@ -43,7 +43,7 @@ CONTROLLER = "controller"
 HAND = "hand"
 POLL_S = 0.05  # how often a wait looks at ``stopped``
 REOFFER_S = 0.5  # how often a participant that has never answered is offered the awaited output again (wall s)
-Offer = Callable[[], None] | None
+Offer = Callable[[], None]  # sends the awaited output again
 
 
 class Lockstep:
@@ -114,7 +114,7 @@ class Lockstep:
 
     # ------------------------------------------------------------------ waits (the sim's thread)
     def take_command(self, state_ns: int, stopped: Callable[[], bool],
-                     offer_again: Offer = None) -> tuple[tuple[float, ...] | None, str | None]:
+                     offer_again: Offer | None = None) -> tuple[tuple[float, ...] | None, str | None]:
         """Wait for the command for the state sample of ``state_ns`` and take it (older ones are dropped).
 
         Args:
@@ -130,7 +130,7 @@ class Lockstep:
                           offer_again)
 
     def take_hand(self, state_ns: int, stopped: Callable[[], bool],
-                  offer_again: Offer = None) -> tuple[tuple[float, ...] | None, str | None]:
+                  offer_again: Offer | None = None) -> tuple[tuple[float, ...] | None, str | None]:
         """Wait for the hand's answer to the state sample of ``state_ns`` (the first answer stamped at or
         after it) and take it (older ones are dropped); (None, None) without ``hand``.
 
@@ -156,7 +156,7 @@ class Lockstep:
         return wrench, line
 
     def _take(self, who: str, state_ns: int, stopped: Callable[[], bool], what: str,
-              offer_again: Offer) -> tuple[tuple[float, ...] | None, str | None]:
+              offer_again: Offer | None) -> tuple[tuple[float, ...] | None, str | None]:
         answers = self._answers[who]
         line = self._wait(who, lambda: any(k >= state_ns for k in answers), stopped, what, offer_again)
         with self._changed:
@@ -165,7 +165,7 @@ class Lockstep:
                 del answers[stamp]
         return answer, line
 
-    def wait_answer(self, state_ns: int, stopped: Callable[[], bool], offer_again: Offer = None) -> str | None:
+    def wait_answer(self, state_ns: int, stopped: Callable[[], bool], offer_again: Offer | None = None) -> str | None:
         """Wait until every state participant's answer to the state sample of ``state_ns`` is in, leaving
         it for `take_command` / `take_hand`; ``offer_again`` as for `take_command`.
 
@@ -178,7 +178,7 @@ class Lockstep:
         lines = [line for line in lines if line]
         return "; ".join(lines) if lines else None
 
-    def wait_frame(self, stamp_ns: int, stopped: Callable[[], bool], offer_again: Offer = None) -> str | None:
+    def wait_frame(self, stamp_ns: int, stopped: Callable[[], bool], offer_again: Offer | None = None) -> str | None:
         """Wait until every present frame consumer is done with the image of ``stamp_ns``.
 
         Args:
@@ -196,9 +196,9 @@ class Lockstep:
         return "; ".join(lines) if lines else None
 
     def _wait(self, who: str, answered: Callable[[], bool], stopped: Callable[[], bool], what: str,
-              offer_again: Offer = None) -> str | None:
-        deadline = self._clock() + self.timeout_s
-        next_offer = self._clock() + REOFFER_S
+              offer_again: Offer | None = None) -> str | None:
+        start = self._clock()
+        deadline, next_offer = start + self.timeout_s, start + REOFFER_S
         with self._changed:
             while not answered():
                 if who in self._absent or stopped():

@@ -18,7 +18,7 @@ sim time alone. One trial (`ScanSession.scan`):
    the force is noted (`ScanRecord.settled_force_n`), not waited for. Its images start only
    ``IMAGE_LEAD_S`` before the pause (the sim's ``image_start_s``): the navigator idles until the start
    and needs only fresh perception then, so the graph does not segment and map the rest (at 1.5 s of
-   settling with images all along, a twelfth of an evaluation's work);
+   settling with images all along, about a twelfth of an evaluation's sim time);
 3. ``/scan/start`` while paused; once the controller is tracking the sim runs on; the scan runs
    until the navigator's status is centred or failed, or 60 s of sim time (plus a margin) pass
    (``/scan/stop``);
