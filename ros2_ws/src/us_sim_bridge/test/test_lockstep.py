@@ -32,33 +32,6 @@ def test_the_command_for_a_state_ends_the_wait_and_is_taken_once():
     assert lockstep.take_command(16_000_000, lambda: False)[0] == (0.4,) * 7
 
 
-def test_an_answer_to_a_later_state_ends_the_wait_for_an_earlier_one():
-    lockstep = Lockstep((), timeout_s=5.0, clock=FakeClock())
-    lockstep.command_received(8_000_000, [0.2] * 7)  # the controller never got the state at 4 ms
-    assert lockstep.take_command(4_000_000, lambda: False) == (None, None)  # no wait, no command, not absent
-    assert lockstep.absent() == ()
-    assert lockstep.take_command(8_000_000, lambda: False)[0] == (0.2,) * 7
-
-
-def test_a_participant_that_never_answered_is_offered_the_output_again_until_it_does():
-    lockstep = Lockstep(("navigator",), timeout_s=5.0, clock=FakeClock())
-    offers = []
-
-    def offer() -> None:  # the consumer subscribes late: it answers the second offer
-        offers.append(1)
-        if len(offers) == 2:
-            lockstep.frame_done("navigator", 33_000_000)
-
-    assert lockstep.wait_frame(33_000_000, lambda: False, offer) is None and len(offers) == 2
-    # once it has answered, it is never offered anything again: a silent wait times out as before
-    line = lockstep.wait_frame(66_000_000, lambda: False, offer)
-    assert line and "navigator" in line and len(offers) == 2 and lockstep.absent() == ("navigator",)
-    controller = []
-    state = Lockstep((), timeout_s=5.0, clock=FakeClock())
-    state_offer = lambda: (controller.append(1), state.command_received(4_000_000, [0.0] * 7))  # noqa: E731
-    assert state.take_command(4_000_000, lambda: False, state_offer)[0] == (0.0,) * 7 and controller == [1]
-
-
 def test_waiting_for_an_answer_leaves_the_command_for_its_turn():
     lockstep = Lockstep((), timeout_s=5.0)
     lockstep.command_received(4_000_000, [0.1] * 7)

@@ -30,11 +30,10 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 INSTALL = Path(__file__).resolve().parents[3] / "install" / "us_sim_bridge"
 EXECUTABLE = INSTALL / "lib" / "us_sim_bridge" / "sim_node"
 CONFIG = INSTALL / "share" / "us_sim_bridge" / "config" / "sim.yaml"
-# The sim's first state sample goes out before this client is matched: the sim offers it again every 0.5 s
-# until the client answers (`us_sim_bridge.lockstep`), or stops waiting for it after LOCKSTEP_TIMEOUT_S and
-# waits again once answers come. The client must be matched by then, and answering, well before the pause:
-# with the pause at 20 ms and a 2 s timeout, a discovery slower than 2 s (seen in CI) had the sim pause
-# before this client saw a single state.
+# The sim's first state sample goes out before this client is matched, so its answer never comes: the sim
+# stops waiting for it after LOCKSTEP_TIMEOUT_S and waits again once answers come. The client must be
+# matched by then, and answering, well before the pause: with the pause at 20 ms and a 2 s timeout, a
+# discovery slower than 2 s (seen in CI) had the sim pause before this client saw a single state.
 PAUSE_NS = 1_000_000_000  # 1 s: the 251st state sample at 250 Hz
 LOCKSTEP_TIMEOUT_S = 15.0  # the slowest discovery tolerated
 WITHHELD_CHECK_S = 1.0  # how long the test waits for a /sim/paused that must not come (< LOCKSTEP_TIMEOUT_S)
@@ -89,8 +88,8 @@ def test_the_sim_says_it_holds_still_once_the_controller_has_answered(tmp_path):
         proc = subprocess.Popen(
             [str(EXECUTABLE), "--ros-args", "--params-file", str(CONFIG), "-p", "seed:=1",
              "-p", "lockstep.enabled:=true", "-p", "lockstep.frame_consumers:=''",
-             # the sim's first state goes out before this client is matched: it is offered again until the
-             # client answers, for LOCKSTEP_TIMEOUT_S at most (`us_sim_bridge.lockstep`)
+             # the sim's first state goes out before this client is matched: LOCKSTEP_TIMEOUT_S later the sim
+             # stops waiting for its answer, and waits again once answers come (`us_sim_bridge.lockstep`)
              "-p", f"lockstep.timeout_s:={LOCKSTEP_TIMEOUT_S}", "-p", f"pause_at_s:={PAUSE_NS * 1e-9}",
              "-p", "reset_clock_grid_s:=10.0"],
             stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ))

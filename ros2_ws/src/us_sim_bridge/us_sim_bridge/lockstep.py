@@ -23,15 +23,6 @@ sim runs as fast as the slowest answer allows. A participant that does not answe
 ``timeout_s`` of wall time is marked absent (a dead or stopped node must not freeze the sim): the
 sim stops waiting for it, paced by its real-time factor, until it answers again. `wait_command`
 and `wait_frame` then return a line saying so, for the node to log.
-
-A graph's nodes start after the sim: its first outputs go out before anybody subscribes, and their
-answers never come. A wait on a participant that has never answered therefore calls the caller's
-``offer_again`` every ``REOFFER_S`` (the sim sends the awaited output again, with the same stamp),
-so the wait ends once the participant is up instead of at the timeout (5 s per participant at each
-graph start before). A participant that has answered once is never offered anything twice, so a
-running graph sees each output once. An answer to a later state sample ends the wait for an
-earlier one without a command for it: the controller answers in stamp order, so it never got the
-earlier one.
 """
 from __future__ import annotations
 
@@ -42,8 +33,6 @@ from collections.abc import Callable, Iterable
 CONTROLLER = "controller"
 HAND = "hand"
 POLL_S = 0.05  # how often a wait looks at ``stopped``
-REOFFER_S = 0.5  # how often a participant that has never answered is offered the awaited output again (wall s)
-Offer = Callable[[], None]  # sends the awaited output again
 
 
 class Lockstep:
@@ -71,7 +60,6 @@ class Lockstep:
         self._answers: dict[str, dict[int, tuple[float, ...]]] = {CONTROLLER: {}, **({HAND: {}} if hand else {})}
         self._done_ns = {name: -1 for name in self.frame_consumers}
         self._absent: set[str] = set()
-        self._heard: set[str] = set()  # the participants that have answered at least once
 
     # ------------------------------------------------------------------ answers (any thread)
     @property
@@ -93,7 +81,6 @@ class Lockstep:
         with self._changed:
             self._answers[who][int(state_ns)] = tuple(values)
             self._absent.discard(who)
-            self._heard.add(who)
             self._changed.notify_all()
 
     def frame_done(self, consumer: str, stamp_ns: int) -> bool:
@@ -103,7 +90,6 @@ class Lockstep:
                 return False
             self._done_ns[consumer] = max(self._done_ns[consumer], int(stamp_ns))
             self._absent.discard(consumer)
-            self._heard.add(consumer)
             self._changed.notify_all()
             return True
 
@@ -113,31 +99,18 @@ class Lockstep:
             return tuple(sorted(self._absent))
 
     # ------------------------------------------------------------------ waits (the sim's thread)
-    def take_command(self, state_ns: int, stopped: Callable[[], bool],
-                     offer_again: Offer | None = None) -> tuple[tuple[float, ...] | None, str | None]:
+    def take_command(self, state_ns: int, stopped: Callable[[], bool]) -> tuple[tuple[float, ...] | None, str | None]:
         """Wait for the command for the state sample of ``state_ns`` and take it (older ones are dropped).
 
-        Args:
-            state_ns: the state sample's stamp.
-            stopped: True ends the wait.
-            offer_again: sends the newest state sample again (called while the controller has never answered).
-
         Returns:
-            (the joint velocities, or None when none came: the controller is absent, it answered a later
-            state, or the sim stops), (a line to log when the controller was just marked absent, else None).
+            (the joint velocities, or None when none came: the controller is absent or the sim
+            stops), (a line to log when the controller was just marked absent, else None).
         """
-        return self._take(CONTROLLER, state_ns, stopped, f"no joint velocity command for the state at {state_ns * 1e-9:.3f} s",
-                          offer_again)
+        return self._take(CONTROLLER, state_ns, stopped, f"no joint velocity command for the state at {state_ns * 1e-9:.3f} s")
 
-    def take_hand(self, state_ns: int, stopped: Callable[[], bool],
-                  offer_again: Offer | None = None) -> tuple[tuple[float, ...] | None, str | None]:
+    def take_hand(self, state_ns: int, stopped: Callable[[], bool]) -> tuple[tuple[float, ...] | None, str | None]:
         """Wait for the hand's answer to the state sample of ``state_ns`` (the first answer stamped at or
         after it) and take it (older ones are dropped); (None, None) without ``hand``.
-
-        Args:
-            state_ns: the state sample's stamp.
-            stopped: True ends the wait.
-            offer_again: sends the newest state sample again (called while the hand has never answered).
 
         Returns:
             (the wrench, or None when none came: the hand is absent or the sim stops), (a line to
@@ -147,7 +120,7 @@ class Lockstep:
             return None, None
         answers = self._answers[HAND]
         line = self._wait(HAND, lambda: any(k >= state_ns for k in answers), stopped,
-                          f"no /sim/hand_wrench for the state at {state_ns * 1e-9:.3f} s", offer_again)
+                          f"no /sim/hand_wrench for the state at {state_ns * 1e-9:.3f} s")
         with self._changed:
             later = [k for k in answers if k >= state_ns]
             wrench = answers[min(later)] if later else None
@@ -155,67 +128,51 @@ class Lockstep:
                 del answers[stamp]
         return wrench, line
 
-    def _take(self, who: str, state_ns: int, stopped: Callable[[], bool], what: str,
-              offer_again: Offer | None) -> tuple[tuple[float, ...] | None, str | None]:
+    def _take(self, who: str, state_ns: int, stopped: Callable[[], bool],
+              what: str) -> tuple[tuple[float, ...] | None, str | None]:
         answers = self._answers[who]
-        line = self._wait(who, lambda: any(k >= state_ns for k in answers), stopped, what, offer_again)
+        line = self._wait(who, lambda: state_ns in answers, stopped, what)
         with self._changed:
             answer = answers.get(state_ns)
             for stamp in [k for k in answers if k <= state_ns]:
                 del answers[stamp]
         return answer, line
 
-    def wait_answer(self, state_ns: int, stopped: Callable[[], bool], offer_again: Offer | None = None) -> str | None:
+    def wait_answer(self, state_ns: int, stopped: Callable[[], bool]) -> str | None:
         """Wait until every state participant's answer to the state sample of ``state_ns`` is in, leaving
-        it for `take_command` / `take_hand`; ``offer_again`` as for `take_command`.
+        it for `take_command` / `take_hand`.
 
         Returns:
             A line to log when a participant was just marked absent, else None.
         """
         lines = [self._wait(who, lambda answers=answers: any(k >= state_ns for k in answers), stopped,
-                            f"no answer to the state at {state_ns * 1e-9:.3f} s", offer_again)
+                            f"no answer to the state at {state_ns * 1e-9:.3f} s")
                  for who, answers in self._answers.items()]
         lines = [line for line in lines if line]
         return "; ".join(lines) if lines else None
 
-    def wait_frame(self, stamp_ns: int, stopped: Callable[[], bool], offer_again: Offer | None = None) -> str | None:
+    def wait_frame(self, stamp_ns: int, stopped: Callable[[], bool]) -> str | None:
         """Wait until every present frame consumer is done with the image of ``stamp_ns``.
-
-        Args:
-            stamp_ns: the image's stamp.
-            stopped: True ends the wait.
-            offer_again: sends that image again (called while a consumer has never answered).
 
         Returns:
             A line to log when a consumer was just marked absent, else None.
         """
         lines = [self._wait(name, lambda name=name: self._done_ns[name] >= stamp_ns, stopped,
-                            f"no /sim/frame_done for the image at {stamp_ns * 1e-9:.3f} s", offer_again)
+                            f"no /sim/frame_done for the image at {stamp_ns * 1e-9:.3f} s")
                  for name in self.frame_consumers]
         lines = [line for line in lines if line]
         return "; ".join(lines) if lines else None
 
-    def _wait(self, who: str, answered: Callable[[], bool], stopped: Callable[[], bool], what: str,
-              offer_again: Offer | None = None) -> str | None:
-        start = self._clock()
-        deadline, next_offer = start + self.timeout_s, start + REOFFER_S
+    def _wait(self, who: str, answered: Callable[[], bool], stopped: Callable[[], bool], what: str) -> str | None:
+        deadline = self._clock() + self.timeout_s
         with self._changed:
             while not answered():
                 if who in self._absent or stopped():
                     return None
-                now = self._clock()
-                left = deadline - now
+                left = deadline - self._clock()
                 if left <= 0:
                     self._absent.add(who)
                     return (f"lockstep: {what} from {who} within {self.timeout_s:g} s; not waiting for it until it "
                             f"answers again")
-                if offer_again is not None and who not in self._heard and now >= next_offer:
-                    next_offer = now + REOFFER_S
-                    self._changed.release()  # the offer publishes: answers may come on other threads meanwhile
-                    try:
-                        offer_again()
-                    finally:
-                        self._changed.acquire()
-                    continue
                 self._changed.wait(min(left, POLL_S))
         return None

@@ -203,7 +203,7 @@ class SimNode(Node):
             self._publish(out)
             return
         if out.image is not None:  # the consumers finish an image before the next one goes out
-            self._log_lockstep(lockstep.wait_frame(self._last_image_ns, self._stopped, self._offer_image))
+            self._log_lockstep(lockstep.wait_frame(self._last_image_ns, self._stopped))
             self._last_image_ns = out.image_ns
         with self._state_lock:
             self._publish(out)
@@ -211,28 +211,14 @@ class SimNode(Node):
             if out.state is not None:
                 self._last_state_ns = out.state.ns
         if out.state is not None and previous >= 0:  # the command for the previous state acts from now on
-            command, line = lockstep.take_command(previous, self._stopped, self._offer_state)
+            command, line = lockstep.take_command(previous, self._stopped)
             self._log_lockstep(line)
             if command is not None:
                 self._apply_command(command)
-            wrench, line = lockstep.take_hand(previous, self._stopped, self._offer_state)
+            wrench, line = lockstep.take_hand(previous, self._stopped)
             self._log_lockstep(line)
             if wrench is not None:
                 self._apply_hand_wrench(np.asarray(wrench))
-
-    def _offer_state(self) -> None:
-        """Lockstep, to a participant that has never answered: the newest state sample again (same stamp)."""
-        with self._state_lock, quiet_shutdown(self.context):
-            if self._last_state_ns >= 0:
-                for pub, msg in ((self.joint_pub, self._joint_msg), (self.wrench_pub, self._wrench_msg),
-                                 (self.pose_pub, self._pose_msg)):
-                    pub.publish(msg)
-
-    def _offer_image(self) -> None:
-        """Lockstep, to a frame consumer that has never answered: the last image again (same stamp)."""
-        with quiet_shutdown(self.context):
-            if self._last_image_ns >= 0:
-                self.image_pub.publish(self._image_msg)
 
     def _log_lockstep(self, line: str | None) -> None:
         if line:
@@ -249,7 +235,7 @@ class SimNode(Node):
         if instant == self._paused:
             return
         if self.lockstep is not None and last_state_ns >= 0:
-            self._log_lockstep(self.lockstep.wait_answer(last_state_ns, self._stopped, self._offer_state))
+            self._log_lockstep(self.lockstep.wait_answer(last_state_ns, self._stopped))
         self._paused = instant
         msg = Header(frame_id=NODE_NAME)
         set_stamp(msg, now_ns)
